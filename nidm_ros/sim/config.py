@@ -1,0 +1,308 @@
+"""
+Configuration of the ramp-merge world: road, drivers and scenario, as frozen dataclasses.
+
+Every default lives here. The CLI (`nidm simulate --set road.ramp_end=320`) and the ROS
+parameters of the simulator node are derived from these fields, so no second list of names
+exists anywhere.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+MAIN_LANE = 0
+"""Lane index of the main road."""
+RAMP_LANE = 1
+"""Lane index of the on-ramp."""
+
+
+class ConfigError(ValueError):
+    """A configuration value or key is invalid."""
+
+
+@dataclass(frozen=True)
+class RoadConfig:
+    """Geometry of the ramp-merge road and the simulation clock."""
+
+    main_length: float = 500.0
+    """Length of the simulated main road [m]; vehicles keep driving past its end."""
+    ramp_start: float = 200.0
+    """Longitudinal position where the on-ramp's merge section starts [m]."""
+    ramp_end: float = 300.0
+    """Hard end of the on-ramp [m]; a ramp vehicle that has not merged stops before it."""
+    lane_width: float = 3.75
+    """Width of each lane [m]."""
+    dt: float = 0.1
+    """Simulation step Δt [s] (10 Hz)."""
+
+    @property
+    def ramp_center(self) -> float:
+        """Lateral position of the on-ramp's centre line [m]."""
+        return 0.5 * self.lane_width
+
+    @property
+    def main_center(self) -> float:
+        """Lateral position of the main lane's centre line [m]."""
+        return 1.5 * self.lane_width
+
+    @property
+    def lane_boundary(self) -> float:
+        """Lateral position of the line between ramp and main lane [m]."""
+        return self.lane_width
+
+    def validate(self) -> None:
+        """Raise ConfigError if the road is not physically meaningful."""
+        _positive(self, 'main_length', 'lane_width', 'dt')
+        if not 0.0 <= self.ramp_start < self.ramp_end <= self.main_length:
+            raise ConfigError(
+                'road: need 0 <= ramp_start < ramp_end <= main_length, got '
+                f'{self.ramp_start}, {self.ramp_end}, {self.main_length}')
+
+
+@dataclass(frozen=True)
+class ParameterRange:
+    """The values of one driver parameter for the most aggressive and the most timid driver."""
+
+    aggressive: float
+    """λ_agg: value at aggressiveness ψ̃ = 1."""
+    timid: float
+    """λ_tim: value at aggressiveness ψ̃ = 0."""
+
+    @property
+    def low(self) -> float:
+        """Smaller end of the range."""
+        return min(self.aggressive, self.timid)
+
+    @property
+    def high(self) -> float:
+        """Larger end of the range."""
+        return max(self.aggressive, self.timid)
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """How driver parameters follow from aggressiveness ψ (the paper's Table I)."""
+
+    precision: float = 15.0
+    """Beta precision φ: each parameter's ψ̃ ~ Beta(φψ, φ(1−ψ))."""
+    aggressiveness_low: float = 0.0
+    """Lower end of ψ ~ U(low, high)."""
+    aggressiveness_high: float = 1.0
+    """Upper end of ψ ~ U(low, high)."""
+    desired_speed: ParameterRange = ParameterRange(25.0, 15.0)
+    """v_des [m/s]."""
+    time_headway: ParameterRange = ParameterRange(0.5, 2.0)
+    """T_des [s]."""
+    min_gap: ParameterRange = ParameterRange(1.0, 5.0)
+    """d_min, bumper to bumper [m]."""
+    max_accel: ParameterRange = ParameterRange(4.0, 2.0)
+    """a_max [m/s²]."""
+    max_decel: ParameterRange = ParameterRange(4.0, 2.0)
+    """b_max, the comfortable deceleration (positive) [m/s²]."""
+    safe_braking: ParameterRange = ParameterRange(-5.0, -3.0)
+    """b_safe, MOBIL's safety limit and the emergency-yield threshold (negative) [m/s²]."""
+    accel_threshold: ParameterRange = ParameterRange(0.0, 0.2)
+    """a_th, MOBIL's incentive threshold [m/s²]."""
+    politeness: ParameterRange = ParameterRange(0.0, 1.0)
+    """C, MOBIL's politeness and C-IDM's cooperation factor [-]."""
+
+    def validate(self) -> None:
+        """Raise ConfigError for a precision or ψ range that cannot be sampled."""
+        _positive(self, 'precision')
+        if not 0.0 <= self.aggressiveness_low <= self.aggressiveness_high <= 1.0:
+            raise ConfigError('drivers: need 0 <= aggressiveness_low <= aggressiveness_high <= 1')
+        for name in DRIVER_PARAMETERS:
+            rng = getattr(self, name)
+            if not (math.isfinite(rng.aggressive) and math.isfinite(rng.timid)):
+                raise ConfigError(f'drivers.{name}: range must be finite')
+        for name in ('desired_speed', 'time_headway', 'max_accel', 'max_decel'):
+            if getattr(self, name).low <= 0.0:
+                raise ConfigError(f'drivers.{name}: range must be positive')
+        if self.min_gap.low < 0.0:
+            raise ConfigError('drivers.min_gap: range must be non-negative')
+        if self.safe_braking.high >= 0.0:
+            raise ConfigError('drivers.safe_braking: range must be negative')
+
+
+DRIVER_PARAMETERS = ('desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel',
+                     'politeness', 'safe_braking', 'accel_threshold')
+"""Driver parameters in the order they are drawn; the first five are θ_IDM."""
+IDM_PARAMETERS = DRIVER_PARAMETERS[:5]
+"""θ_IDM = (v_des, T_des, d_min, a_max, b_max), the parameters NIDM estimates."""
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Who is on the road at the start of an episode, and for how long it runs."""
+
+    vehicle_counts: tuple[int, ...] = (4, 5, 6, 7)
+    """N, the total number of vehicles, drawn uniformly from these values per episode."""
+    ramp_vehicles: int = 1
+    """Number of vehicles that start on the on-ramp (the rest start on the main road)."""
+    vehicle_length: float = 5.0
+    """Length of every vehicle [m]; IDM gaps are bumper to bumper."""
+    lead_position: float = 250.0
+    """Start position of the first main-road vehicle (the lead, never predicted) [m]."""
+    initial_speed_low: float = 10.0
+    """Initial speed ~ U(low, low + span·ψ) [m/s]."""
+    initial_speed_span: float = 15.0
+    """See initial_speed_low [m/s]."""
+    spawn_pushback: float = 10.0
+    """A vehicle spawned too close to its leader is moved back by this much, repeatedly [m]."""
+    ramp_spawn_low: float = 150.0
+    """Ramp vehicles start at x ~ U(low, high) on the ramp's approach [m]."""
+    ramp_spawn_high: float = 200.0
+    """See ramp_spawn_low [m]."""
+    ramp_spacing: float = 25.0
+    """Distance between consecutive ramp vehicles when there are several [m]."""
+    lateral_speed: float = 0.75
+    """Lateral speed of a merging vehicle [m/s]; a full merge takes lane_width / lateral_speed."""
+    steps: int = 200
+    """Number of 0.1 s steps per episode."""
+
+    @property
+    def max_vehicles(self) -> int:
+        """Largest N: the vehicle axis of every batched array has this length."""
+        return max(self.vehicle_counts)
+
+    def validate(self) -> None:
+        """Raise ConfigError for counts or lengths that make no episode."""
+        if not self.vehicle_counts:
+            raise ConfigError('scenario.vehicle_counts: must name at least one count')
+        for n in self.vehicle_counts:
+            if not isinstance(n, int) or isinstance(n, bool) or n <= 0:
+                raise ConfigError(f'scenario.vehicle_counts: N must be a positive integer, got {n!r}')
+        if not isinstance(self.ramp_vehicles, int) or self.ramp_vehicles < 0:
+            raise ConfigError('scenario.ramp_vehicles: must be a non-negative integer')
+        if min(self.vehicle_counts) <= self.ramp_vehicles:
+            raise ConfigError('scenario: every N in vehicle_counts must exceed ramp_vehicles '
+                              '(at least one vehicle on the main road)')
+        _positive(self, 'vehicle_length', 'lateral_speed', 'initial_speed_span', 'spawn_pushback')
+        if self.initial_speed_low < 0.0:
+            raise ConfigError('scenario.initial_speed_low: must be non-negative')
+        if not isinstance(self.steps, int) or self.steps <= 0:
+            raise ConfigError('scenario.steps: must be a positive integer')
+        if self.ramp_spawn_low > self.ramp_spawn_high:
+            raise ConfigError('scenario: ramp_spawn_low must not exceed ramp_spawn_high')
+        if self.ramp_spacing < self.vehicle_length:
+            raise ConfigError('scenario.ramp_spacing: must be at least vehicle_length')
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The whole world: road, drivers and scenario."""
+
+    road: RoadConfig = field(default_factory=RoadConfig)
+    drivers: DriverConfig = field(default_factory=DriverConfig)
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+
+    def validate(self) -> 'SimConfig':
+        """Check every part; return self so calls chain."""
+        self.road.validate()
+        self.drivers.validate()
+        self.scenario.validate()
+        sc, road = self.scenario, self.road
+        if sc.ramp_vehicles and sc.ramp_spawn_high + sc.vehicle_length / 2 >= road.ramp_end:
+            raise ConfigError('scenario.ramp_spawn_high: ramp vehicles must start before road.ramp_end')
+        if sc.lead_position <= 0.0:
+            raise ConfigError('scenario.lead_position: must be positive')
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """Nested plain-data form, for metadata and JSON."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> 'SimConfig':
+        """Build a config from nested plain data; unknown keys raise ConfigError."""
+        return _build(cls, data, '').validate()
+
+
+def with_overrides(config: SimConfig, overrides: Mapping[str, Any]) -> SimConfig:
+    """
+    Return config with dotted-key overrides applied, e.g. {'road.ramp_end': 320.0}.
+
+    :param config: the base configuration.
+    :param overrides: dotted keys (section.field or section.field.aggressive) to values.
+    :return: the validated new configuration.
+    """
+    data = config.to_dict()
+    for key, value in overrides.items():
+        parts = key.split('.')
+        node = data
+        for i, part in enumerate(parts):
+            if not isinstance(node, dict) or part not in node:
+                raise ConfigError(f'unknown configuration key {key!r}' + _suggest(parts[:i + 1], node))
+            if i == len(parts) - 1:
+                node[part] = value
+            else:
+                node = node[part]
+    return SimConfig.from_dict(data)
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Parse 'key=value' where value is JSON (numbers, lists) or a bare string."""
+    if '=' not in text:
+        raise ConfigError(f'override {text!r} is not of the form key=value')
+    key, raw = text.split('=', 1)
+    try:
+        value = json.loads(raw)
+    except json.JSONDecodeError:
+        value = raw
+    return key.strip(), value
+
+
+def _build(cls: type, data: Any, path: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f'{path or "config"}: expected a mapping, got {type(data).__name__}')
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f'unknown configuration key(s) {", ".join(repr(path + k) for k in unknown)}; '
+                          f'known in {path or "config"}: {", ".join(sorted(fields))}')
+    kwargs = {}
+    for name, value in data.items():
+        default = getattr(cls(), name) if _has_defaults(cls) else 0.0
+        key = f'{path}{name}'
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _build(type(default), value, key + '.')
+        elif isinstance(default, tuple):
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f'{key}: expected a list, got {value!r}')
+            kwargs[name] = tuple(value)
+        elif isinstance(default, bool) or isinstance(default, int):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
+                raise ConfigError(f'{key}: expected an integer, got {value!r}')
+            kwargs[name] = int(value)
+        elif isinstance(default, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f'{key}: expected a number, got {value!r}')
+            if not math.isfinite(value):
+                raise ConfigError(f'{key}: must be finite, got {value!r}')
+            kwargs[name] = float(value)
+        else:
+            kwargs[name] = value
+    return cls(**kwargs)
+
+
+def _has_defaults(cls: type) -> bool:
+    return all(f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
+               for f in dataclasses.fields(cls))
+
+
+def _suggest(parts: list[str], node: Any) -> str:
+    if isinstance(node, dict):
+        return f'; known at {".".join(parts[:-1]) or "top level"}: {", ".join(sorted(node))}'
+    return ''
+
+
+def _positive(obj: Any, *names: str) -> None:
+    section = type(obj).__name__.replace('Config', '').lower()
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ConfigError(f'{section}.{name}: must be a positive number, got {value!r}')

@@ -1,0 +1,144 @@
+"""
+Drivers: parameters drawn from an aggressiveness ψ, and the spawn of an episode's vehicles.
+
+Each driver draws ψ ~ U(0, 1); each parameter λ then draws its own ψ̃ ~ Beta(φψ, φ(1−ψ)) and
+takes λ = λ_tim + ψ̃·(λ_agg − λ_tim) (the paper's Driver Disposition section, φ = 15). The
+parameters of one driver are therefore correlated through ψ but not identical in rank.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nidm_ros.sim.config import DRIVER_PARAMETERS, DriverConfig, SimConfig
+from nidm_ros.sim.idm import idm_acceleration
+
+BETA_SHAPE_FLOOR = 1e-3
+"""Beta shapes φψ and φ(1−ψ) are floored here, so ψ = 0 or 1 still gives a valid draw."""
+MAX_SPAWN_TRIES = 100
+"""Attempts to place one vehicle before it is placed at its nominal slot at the leader's speed."""
+
+
+@dataclass(frozen=True)
+class Drivers:
+    """Static per-vehicle attributes of a batch of episodes, each an array (episodes, vehicles)."""
+
+    exists: NDArray[np.bool_]
+    """Whether the slot holds a vehicle (episodes have different N; the rest is padding)."""
+    starts_on_ramp: NDArray[np.bool_]
+    """Whether the vehicle starts on the on-ramp."""
+    length: NDArray[np.float64]
+    """Vehicle length [m]."""
+    aggressiveness: NDArray[np.float64]
+    """ψ in [0, 1]: 0 most timid, 1 most aggressive."""
+    desired_speed: NDArray[np.float64]
+    """v_des [m/s]."""
+    time_headway: NDArray[np.float64]
+    """T_des [s]."""
+    min_gap: NDArray[np.float64]
+    """d_min [m]."""
+    max_accel: NDArray[np.float64]
+    """a_max [m/s²]."""
+    max_decel: NDArray[np.float64]
+    """b_max (positive) [m/s²]."""
+    politeness: NDArray[np.float64]
+    """C [-]."""
+    safe_braking: NDArray[np.float64]
+    """b_safe (negative) [m/s²]."""
+    accel_threshold: NDArray[np.float64]
+    """a_th [m/s²]."""
+
+    def idm(self) -> dict[str, NDArray[np.float64]]:
+        """θ_IDM as keyword arguments for idm_acceleration."""
+        return {name: getattr(self, name) for name in
+                ('desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')}
+
+    def as_arrays(self) -> dict[str, NDArray]:
+        """Every field by name."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def sample_driver_parameters(rng: np.random.Generator, aggressiveness: NDArray[np.float64],
+                             config: DriverConfig) -> dict[str, NDArray[np.float64]]:
+    """
+    Draw every driver parameter for drivers of the given aggressiveness.
+
+    :param rng: the random generator (draws happen in DRIVER_PARAMETERS order).
+    :param aggressiveness: ψ per driver, shape (n,).
+    :param config: the parameter ranges and the Beta precision φ.
+    :return: parameter name -> values, shape (n,).
+    """
+    psi = np.asarray(aggressiveness, dtype=np.float64)
+    alpha = np.maximum(config.precision * psi, BETA_SHAPE_FLOOR)
+    beta = np.maximum(config.precision * (1.0 - psi), BETA_SHAPE_FLOOR)
+    params = {}
+    for name in DRIVER_PARAMETERS:
+        rng_ = getattr(config, name)
+        psi_tilde = rng.beta(alpha, beta)
+        params[name] = rng_.timid + psi_tilde * (rng_.aggressive - rng_.timid)
+    return params
+
+
+def spawn_episode(rng: np.random.Generator, config: SimConfig) -> dict[str, NDArray]:
+    """
+    Place one episode's vehicles: a platoon on the main road and the ramp vehicles.
+
+    The lead starts at lead_position and the others follow at equal spacing; a vehicle whose
+    initial IDM demand towards its leader is harsher than −b_max is moved back, as in the
+    authors' simulator. Ramp vehicles start on the ramp's approach, accepted only if they can
+    stop comfortably (above b_safe) before the ramp's end.
+
+    :return: per-vehicle arrays (n,) of position, speed, lane flags and every driver parameter.
+    """
+    sc, road = config.scenario, config.road
+    count = int(rng.choice(np.asarray(sc.vehicle_counts)))
+    n_ramp = sc.ramp_vehicles
+    n_main = count - n_ramp
+    psi = rng.uniform(config.drivers.aggressiveness_low, config.drivers.aggressiveness_high, count)
+    params = sample_driver_parameters(rng, psi, config.drivers)
+    length = np.full(count, sc.vehicle_length)
+    position = np.zeros(count)
+    speed = np.zeros(count)
+
+    def draw_speed(k: int) -> float:
+        return float(rng.uniform(sc.initial_speed_low, sc.initial_speed_low + sc.initial_speed_span * psi[k]))
+
+    def demand(k: int, lead_x: float, lead_v: float, x: float, v: float) -> float:
+        gap = lead_x - x - 0.5 * (length[k] + sc.vehicle_length)
+        return float(idm_acceleration(v, gap, v - lead_v, **{n: params[n][k] for n in (
+            'desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')}))
+
+    spacing = sc.lead_position / n_main
+    for k in range(n_main):
+        nominal = sc.lead_position - k * spacing
+        x, v = nominal, draw_speed(k)
+        if k > 0:
+            for _ in range(MAX_SPAWN_TRIES):
+                if demand(k, position[k - 1], speed[k - 1], x, v) >= -params['max_decel'][k]:
+                    break
+                x -= sc.spawn_pushback
+                if x < 0.0:
+                    x, v = nominal, draw_speed(k)
+            else:
+                x, v = nominal, min(v, speed[k - 1])
+        position[k], speed[k] = x, v
+
+    for r in range(n_ramp):
+        k = n_main + r
+        high = sc.ramp_spawn_high - r * sc.ramp_spacing
+        low = min(sc.ramp_spawn_low - r * sc.ramp_spacing, high)
+        for _ in range(MAX_SPAWN_TRIES):
+            x, v = float(rng.uniform(low, high)), draw_speed(k)
+            # the ramp's end acts as a stationary obstacle of zero length
+            lead_x, lead_v = (road.ramp_end + 0.5 * sc.vehicle_length, 0.0) if r == 0 else (position[k - 1], speed[k - 1])
+            if demand(k, lead_x, lead_v, x, v) >= params['safe_braking'][k]:
+                break
+        else:
+            x, v = high, 0.0
+        position[k], speed[k] = x, v
+
+    return {'position': position, 'speed': speed, 'length': length, 'aggressiveness': psi,
+            'starts_on_ramp': np.arange(count) >= n_main, **params}

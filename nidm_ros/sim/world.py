@@ -1,0 +1,257 @@
+"""
+The ramp-merge world: traffic state as data and one simulation step as a pure function.
+
+All arrays are shaped (episodes, vehicles), so any number of episodes step at once. A step
+reads one snapshot and proceeds in phases: 1. neighbours, 2. who is the merger for each
+main-road driver, 3. attention (C-IDM), 4. IDM accelerations, 5. MOBIL merge decisions,
+6. integration (paper eqs. 6–7, speeds never negative) and lateral motion, 7. collision check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nidm_ros.sim.config import MAIN_LANE, RAMP_LANE, SimConfig
+from nidm_ros.sim.drivers import Drivers
+from nidm_ros.sim.idm import idm_acceleration
+from nidm_ros.sim.mobil import mobil_decision
+
+NO_VEHICLE = -1
+"""Index used where there is no leader or merger."""
+KEEP_LANE, MERGING, MERGED = 0, 1, 2
+"""Merge states: not (yet) merging, moving laterally into the main lane, done."""
+MIN_TTM_SPEED = 0.1
+"""Speed floor when converting a distance into a time to the merge point [m/s]."""
+VEHICLE_WIDTH = 2.0
+"""Footprint width used by the collision check [m]."""
+
+IntArray = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class TrafficState:
+    """The dynamic state of every vehicle, each field an array (episodes, vehicles)."""
+
+    position: FloatArray
+    """Longitudinal position x of the vehicle's centre [m]."""
+    speed: FloatArray
+    """Longitudinal speed v ≥ 0 [m/s]."""
+    lateral: FloatArray
+    """Lateral position y of the vehicle's centre [m]; ramp centre 1.875, main centre 5.625."""
+    lane: NDArray[np.int8]
+    """MAIN_LANE or RAMP_LANE: the lane the vehicle's centre is in."""
+    merge_state: NDArray[np.int8]
+    """KEEP_LANE, MERGING or MERGED."""
+    attended: IntArray
+    """Index of the merger the driver yields to, or NO_VEHICLE (attention is sticky)."""
+    step: int = 0
+    """Number of steps taken since the episode started."""
+
+    def replace(self, **changes) -> 'TrafficState':
+        """Return a copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """What every driver decided in one step, each field an array (episodes, vehicles)."""
+
+    accel: FloatArray
+    """Applied longitudinal acceleration a^t from t to t+1 [m/s²]."""
+    leader: IntArray
+    """Index of the vehicle ahead in the same lane, or NO_VEHICLE."""
+    merger: IntArray
+    """Index of the on-ramp vehicle that concerns a main-road driver, or NO_VEHICLE."""
+    attention: BoolArray
+    """True where the driver yields to its merger (follows it instead of its leader)."""
+    merge_decision: BoolArray
+    """True where an on-ramp vehicle decided to merge in this step."""
+    collision: BoolArray
+    """True where the vehicle's footprint overlaps another's after the step."""
+
+
+def initial_state(position: FloatArray, speed: FloatArray, drivers: Drivers,
+                  config: SimConfig) -> TrafficState:
+    """
+    Build the state at t = 0 from positions and speeds; ramp vehicles start on the ramp's centre.
+
+    :param position: (episodes, vehicles) [m].
+    :param speed: (episodes, vehicles) [m/s].
+    """
+    road = config.road
+    on_ramp = drivers.starts_on_ramp & drivers.exists
+    return TrafficState(
+        position=np.where(drivers.exists, position, 0.0).astype(np.float64),
+        speed=np.where(drivers.exists, speed, 0.0).astype(np.float64),
+        lateral=np.where(on_ramp, road.ramp_center, road.main_center),
+        lane=np.where(on_ramp, RAMP_LANE, MAIN_LANE).astype(np.int8),
+        merge_state=np.full(position.shape, KEEP_LANE, dtype=np.int8),
+        attended=np.full(position.shape, NO_VEHICLE, dtype=np.int64),
+    )
+
+
+def _gather(values: NDArray, index: IntArray) -> NDArray:
+    """values[e, index[e, i]] for every (e, i); entries where index is NO_VEHICLE are arbitrary."""
+    return np.take_along_axis(values, np.maximum(index, 0), axis=1)
+
+
+def _nearest(distance: FloatArray, candidate: BoolArray) -> IntArray:
+    """Index of the candidate j with the smallest distance[e, i, j], or NO_VEHICLE."""
+    masked = np.where(candidate, distance, np.inf)
+    index = masked.argmin(axis=2)
+    return np.where(np.isfinite(np.take_along_axis(masked, index[..., None], axis=2)[..., 0]),
+                    index, NO_VEHICLE)
+
+
+def _follow(state: TrafficState, drivers: Drivers, target: IntArray) -> FloatArray:
+    """IDM acceleration of every vehicle towards the vehicle `target` (free road where NO_VEHICLE)."""
+    has = target != NO_VEHICLE
+    gap = _gather(state.position, target) - state.position - 0.5 * (
+        drivers.length + _gather(drivers.length, target))
+    gap = np.where(has, gap, np.inf)
+    approach = np.where(has, state.speed - _gather(state.speed, target), 0.0)
+    return idm_acceleration(state.speed, gap, approach, **drivers.idm())
+
+
+def step(state: TrafficState, drivers: Drivers, config: SimConfig) -> tuple[TrafficState, StepRecord]:
+    """
+    Advance every episode by one step of config.road.dt.
+
+    :param state: the traffic at time t.
+    :param drivers: the static driver parameters.
+    :param config: road and scenario.
+    :return: the traffic at t + dt, and what was decided at t.
+    """
+    road, dt = config.road, config.road.dt
+    exists = drivers.exists
+    x, v = state.position, state.speed
+    n_vehicles = x.shape[1]
+
+    # 1. neighbours: dx[e, i, j] = x_j − x_i
+    dx = x[:, None, :] - x[:, :, None]
+    other = exists[:, None, :] & ~np.eye(n_vehicles, dtype=bool)[None]
+    in_main = (state.lane == MAIN_LANE) & exists
+    in_ramp = (state.lane == RAMP_LANE) & exists
+    ahead = dx > 0.0
+    leader_main = _nearest(dx, ahead & other & in_main[:, None, :])
+    follower_main = _nearest(-dx, ~ahead & other & in_main[:, None, :])
+    leader_ramp = _nearest(dx, ahead & other & in_ramp[:, None, :])
+    follower_ramp = _nearest(-dx, ~ahead & other & in_ramp[:, None, :])
+    leader = np.where(in_main, leader_main, np.where(in_ramp, leader_ramp, NO_VEHICLE))
+
+    # 2. the merger of each main-road driver: the nearest merge-side vehicle that is not beyond
+    #    its leader, while the driver has not passed the ramp's end or the merger is ahead of it
+    merge_side = exists & ((state.lane == RAMP_LANE) | (state.merge_state == MERGING))
+    x_leader = np.where(leader_main != NO_VEHICLE, _gather(x, leader_main), np.inf)
+    not_beyond_leader = (x[:, None, :] < x_leader[:, :, None]) | (
+        np.arange(n_vehicles)[None, None, :] == leader_main[:, :, None])
+    relevant = (x[:, :, None] < road.ramp_end) | ahead
+    merger = _nearest(np.abs(dx), other & merge_side[:, None, :] & not_beyond_leader & relevant)
+    merger = np.where(in_main, merger, NO_VEHICLE)
+    has_merger = merger != NO_VEHICLE
+
+    # 3. attention (C-IDM with the sticky, lane-entry and emergency rules)
+    x_m, v_m = _gather(x, merger), _gather(v, merger)
+    accel_to_merger = _follow(state, drivers, merger)
+    time_to_merge_merger = (road.main_center - _gather(state.lateral, merger)) / config.scenario.lateral_speed
+    time_to_merge_ego = (x_m + v_m * time_to_merge_merger - x) / np.maximum(v, MIN_TTM_SPEED)
+    possible = (has_merger & (x < x_m) & (x_leader >= x_m) & (x_m >= road.ramp_start)
+                & (_gather(state.merge_state, merger) == MERGING))
+    attention = possible & (
+        (state.attended == merger)
+        | (_gather(state.lane, merger) == MAIN_LANE)
+        | (accel_to_merger < drivers.safe_braking)
+        | ((time_to_merge_merger < drivers.politeness * time_to_merge_ego)
+           & (accel_to_merger > -drivers.max_decel)))
+
+    # 4. accelerations
+    accel_target = _follow(state, drivers, leader_main)
+    accel_main = np.where(attention, accel_to_merger, accel_target)
+    ramp_end_gap = road.ramp_end - x - 0.5 * drivers.length
+    accel_ramp_end = idm_acceleration(v, ramp_end_gap, v, **drivers.idm())
+    accel_ramp = np.minimum(_follow(state, drivers, leader_ramp), accel_ramp_end)
+    merging = state.merge_state == MERGING
+    accel_ramp = np.where(merging, np.minimum(accel_ramp, accel_target), accel_ramp)
+    accel = np.where(in_main, accel_main, np.where(in_ramp, accel_ramp, 0.0))
+
+    # 5. MOBIL for ramp vehicles inside the merge section
+    can_decide = in_ramp & (state.merge_state == KEEP_LANE) & (x >= road.ramp_start) & (x <= road.ramp_end)
+    new_follower, old_follower = follower_main, follower_ramp
+    has_new, has_old = new_follower != NO_VEHICLE, follower_ramp != NO_VEHICLE
+    me = np.broadcast_to(np.arange(n_vehicles), x.shape)
+    new_after = _pair_accel(state, drivers, new_follower, me)
+    old_after = np.minimum(_pair_accel(state, drivers, old_follower, leader_ramp),
+                           _pair_ramp_end(state, drivers, old_follower, road.ramp_end))
+    decide = can_decide & mobil_decision(
+        merger_accel=accel_ramp, merger_accel_after=accel_target,
+        new_follower_accel=np.where(has_new, _gather(accel, new_follower), 0.0),
+        new_follower_accel_after=np.where(has_new, new_after, 0.0),
+        old_follower_accel=np.where(has_old, _gather(accel, old_follower), 0.0),
+        old_follower_accel_after=np.where(has_old, old_after, 0.0),
+        politeness=drivers.politeness, safe_braking=drivers.safe_braking,
+        accel_threshold=drivers.accel_threshold)
+
+    # 6. integrate: x += v·dt + a·dt²/2, v += a·dt, with a stop instead of reversing
+    accel = np.where(v + accel * dt < 0.0, -v / dt, accel)
+    accel = np.where(exists, accel, 0.0)
+    new_x = x + v * dt + 0.5 * accel * dt * dt
+    new_v = np.maximum(v + accel * dt, 0.0)
+    merge_state = np.where(decide, MERGING, state.merge_state).astype(np.int8)
+    moving = merge_state == MERGING
+    lateral = np.where(moving, np.minimum(state.lateral + config.scenario.lateral_speed * dt, road.main_center),
+                       state.lateral)
+    lane = np.where(moving & (lateral >= road.lane_boundary), MAIN_LANE, state.lane).astype(np.int8)
+    merge_state = np.where(moving & (lateral >= road.main_center), MERGED, merge_state).astype(np.int8)
+    new_state = TrafficState(position=new_x, speed=new_v, lateral=lateral, lane=lane, merge_state=merge_state,
+                             attended=np.where(attention, merger, NO_VEHICLE), step=state.step + 1)
+
+    # 7. collisions: overlapping footprints after the step
+    collision = footprints_overlap(new_x, lateral, drivers.length, exists)
+    record = StepRecord(accel=accel, leader=leader, merger=merger, attention=attention,
+                        merge_decision=decide, collision=collision)
+    return new_state, record
+
+
+def _pair_accel(state: TrafficState, drivers: Drivers, follower: IntArray, target: IntArray) -> FloatArray:
+    """IDM acceleration of vehicle follower[e, i] if it followed target[e, i] (free road if none)."""
+    f_x, f_v = _gather(state.position, follower), _gather(state.speed, follower)
+    has = target != NO_VEHICLE
+    gap = np.where(has, _gather(state.position, target) - f_x - 0.5 * (
+        _gather(drivers.length, follower) + _gather(drivers.length, target)), np.inf)
+    approach = np.where(has, f_v - _gather(state.speed, target), 0.0)
+    params = {k: _gather(p, follower) for k, p in drivers.idm().items()}
+    return idm_acceleration(f_v, gap, approach, **params)
+
+
+def _pair_ramp_end(state: TrafficState, drivers: Drivers, follower: IntArray, ramp_end: float) -> FloatArray:
+    """IDM acceleration of vehicle follower[e, i] towards the ramp's end."""
+    f_x, f_v = _gather(state.position, follower), _gather(state.speed, follower)
+    gap = ramp_end - f_x - 0.5 * _gather(drivers.length, follower)
+    params = {k: _gather(p, follower) for k, p in drivers.idm().items()}
+    return idm_acceleration(f_v, gap, f_v, **params)
+
+
+def footprints_overlap(position: FloatArray, lateral: FloatArray, length: FloatArray,
+                       exists: BoolArray, width: float = VEHICLE_WIDTH) -> BoolArray:
+    """
+    Flag vehicles whose rectangular footprint overlaps another vehicle's.
+
+    :param position: (..., vehicles) longitudinal centres [m].
+    :param lateral: (..., vehicles) lateral centres [m].
+    :param length: (..., vehicles) lengths [m].
+    :param exists: (..., vehicles) mask of real vehicles.
+    :param width: footprint width of every vehicle [m].
+    :return: (..., vehicles) True where the vehicle collides with at least one other.
+    """
+    n = position.shape[-1]
+    long_overlap = np.abs(position[..., None, :] - position[..., :, None]) < 0.5 * (
+        length[..., None, :] + length[..., :, None])
+    lat_overlap = np.abs(lateral[..., None, :] - lateral[..., :, None]) < width
+    pair = long_overlap & lat_overlap & exists[..., None, :] & exists[..., :, None] & ~np.eye(n, dtype=bool)
+    return pair.any(axis=-1)

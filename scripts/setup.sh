@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Create (or reuse) .venv at the repository root with the pinned dependencies, build the
+# nidm_msgs interface package into it and install nidm_ros, so that the ament index of the
+# venv knows both packages. Safe to run repeatedly: unchanged parts are not reinstalled.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+venv="$root/.venv"
+stamps="$venv/.nidm-stamps"
+log="$venv/setup.log"
+python="${NIDM_PYTHON:-python3}"
+
+step() { printf '[setup] %s\n' "$*"; }
+fail() { echo "[setup] FAILED: $1 (last lines of $log follow)" >&2; tail -n 30 "$log" >&2; exit 1; }
+hash_of() { (cd "$root" && find "$@" -type f ! -path '*/build/*' -print0 2>/dev/null | sort -z | xargs -0 sha1sum | sha1sum | cut -c1-40); }
+
+if [ ! -x "$venv/bin/python" ]; then
+  step "creating $venv"
+  "$python" -m venv "$venv"
+fi
+mkdir -p "$stamps"
+: > "$log"
+pip() { "$venv/bin/python" -m pip --disable-pip-version-check "$@" >>"$log" 2>&1; }
+
+want=$(hash_of requirements.txt msg_defs/pyproject.toml)
+if [ "$(cat "$stamps/deps" 2>/dev/null)" != "$want" ]; then
+  step "installing pinned dependencies (first time: about a minute)"
+  pip install -q -U 'pip==26.3' || fail "pip upgrade"
+  pip install -q -r "$root/requirements.txt" || fail "dependencies"
+  if [ -f "$root/msg_defs/build-requirements.txt" ]; then
+    pip install -q -r "$root/msg_defs/build-requirements.txt" || fail "message build dependencies"
+  fi
+  echo "$want" > "$stamps/deps"
+  rm -f "$stamps/msgs"
+fi
+
+if [ -f "$root/msg_defs/pyproject.toml" ]; then
+  want=$(hash_of msg_defs)
+  if [ "$(cat "$stamps/msgs" 2>/dev/null)" != "$want" ]; then
+    step "building the nidm_msgs interface package"
+    pip install -q --no-build-isolation --no-deps "$root/msg_defs" || fail "nidm_msgs build"
+    echo "$want" > "$stamps/msgs"
+  fi
+fi
+
+step "installing nidm_ros"
+pip install -q --no-build-isolation --no-deps --force-reinstall "$root" || fail "nidm_ros install"
+rm -rf "$root/build" "$root"/*.egg-info
+step "ready: $venv"
