@@ -11,7 +11,10 @@ python="${NIDM_PYTHON:-python3}"
 
 step() { printf '[setup] %s\n' "$*"; }
 fail() { echo "[setup] FAILED: $1 (last lines of $log follow)" >&2; tail -n 30 "$log" >&2; exit 1; }
-hash_of() { (cd "$root" && find "$@" -type f ! -path '*/build/*' -print0 2>/dev/null | sort -z | xargs -0 sha1sum | sha1sum | cut -c1-40); }
+hash_of() {  # content hash of the given files and folders that exist
+  (cd "$root" && for p in "$@"; do if [ -e "$p" ]; then find "$p" -type f ! -path '*/build/*' ! -name '*.pyc'; fi; done \
+    | sort | xargs -r sha1sum | sha1sum | cut -c1-40)
+}
 
 if [ ! -x "$venv/bin/python" ]; then
   step "creating $venv"

@@ -1,0 +1,44 @@
+"""
+Build the training dataset: 500 episodes cut into 3 s history / 5 s future windows.
+
+Examples:
+  nidm dataset --out data/dataset.npz
+  nidm dataset --episodes 50 --seed 1 --out data/small.npz
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nidm_ros.commands.simulate import add_config_arguments, config_from_args
+from nidm_ros.data.dataset import DatasetConfig, build_dataset
+
+DEFAULT_PATH = Path('data/dataset.npz')
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = DatasetConfig()
+    parser.add_argument('--out', type=Path, default=DEFAULT_PATH, help=f'output file (default {DEFAULT_PATH})')
+    for f in dataclasses.fields(DatasetConfig):
+        parser.add_argument('--' + f.name.replace('_', '-'), type=type(getattr(defaults, f.name)),
+                            default=getattr(defaults, f.name), help=f'(default {getattr(defaults, f.name)})')
+    add_config_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    sim_config = config_from_args(args)
+    config = DatasetConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(DatasetConfig)})
+    started = time.perf_counter()
+    dataset = build_dataset(config, sim_config, progress=True)
+    path = dataset.save(args.out)
+    train = int(dataset.split.sum())
+    print(f'{config.episodes} episodes (seed {config.seed}) -> {len(dataset.tracks)} driver tracks, '
+          f'{len(dataset.windows)} windows: {train} train / {len(dataset.windows) - train} validation')
+    print(f'attention to a merger in {np.mean(dataset.tracks[..., -1] > 0) * 100:.1f} % of driver steps')
+    print(f'wrote {path} in {time.perf_counter() - started:.1f} s')
+    return 0
