@@ -59,10 +59,10 @@ def idm_acceleration(speed: ArrayLike, gap: ArrayLike, approach_rate: ArrayLike,
     """
     speed = np.asarray(speed, dtype=np.float64)
     gap = np.maximum(np.asarray(gap, dtype=np.float64), MIN_GAP_EPSILON)
-    free_road = 1.0 - (speed / desired_speed) ** ACCEL_EXPONENT
-    d_des = desired_gap(speed, approach_rate, time_headway, min_gap, max_accel, max_decel)
-    interaction = (d_des / gap) ** 2  # 0 where gap is inf
-    return max_accel * (free_road - interaction)
+    ratio = np.square(speed / desired_speed)
+    free_road = 1.0 - np.square(ratio)  # 1 − (v/v_des)^δ with δ = ACCEL_EXPONENT = 4
+    interaction = np.square(desired_gap(speed, approach_rate, time_headway, min_gap, max_accel, max_decel) / gap)
+    return max_accel * (free_road - interaction)  # the interaction is 0 where the gap is inf
 
 
 def equilibrium_gap(speed: ArrayLike, desired_speed: ArrayLike, time_headway: ArrayLike,

@@ -3,8 +3,9 @@ The ramp-merge world: traffic state as data and one simulation step as a pure fu
 
 All arrays are shaped (episodes, vehicles), so any number of episodes step at once. A step
 reads one snapshot and proceeds in phases: 1. neighbours, 2. who is the merger for each
-main-road driver, 3. attention (C-IDM), 4. IDM accelerations, 5. MOBIL merge decisions,
-6. integration (paper eqs. 6–7, speeds never negative) and lateral motion, 7. collision check.
+main-road driver, 3. every IDM demand, 4. attention (C-IDM), 5. accelerations, 6. MOBIL merge
+decisions, 7. integration (paper eqs. 6–7, speeds never negative) and lateral motion,
+8. collision check.
 """
 
 from __future__ import annotations
@@ -96,27 +97,19 @@ def initial_state(position: FloatArray, speed: FloatArray, drivers: Drivers,
     )
 
 
-def _gather(values: NDArray, index: IntArray) -> NDArray:
-    """values[e, index[e, i]] for every (e, i); entries where index is NO_VEHICLE are arbitrary."""
-    return np.take_along_axis(values, np.maximum(index, 0), axis=1)
-
-
 def _nearest(distance: FloatArray, candidate: BoolArray) -> IntArray:
-    """Index of the candidate j with the smallest distance[e, i, j], or NO_VEHICLE."""
-    masked = np.where(candidate, distance, np.inf)
-    index = masked.argmin(axis=2)
-    return np.where(np.isfinite(np.take_along_axis(masked, index[..., None], axis=2)[..., 0]),
-                    index, NO_VEHICLE)
+    """Index of the candidate j with the smallest distance[..., i, j], or NO_VEHICLE."""
+    index = np.where(candidate, distance, np.inf).argmin(axis=-1)
+    return np.where(candidate.any(axis=-1), index, NO_VEHICLE)
 
 
-def _follow(state: TrafficState, drivers: Drivers, target: IntArray) -> FloatArray:
-    """IDM acceleration of every vehicle towards the vehicle `target` (free road where NO_VEHICLE)."""
-    has = target != NO_VEHICLE
-    gap = _gather(state.position, target) - state.position - 0.5 * (
-        drivers.length + _gather(drivers.length, target))
-    gap = np.where(has, gap, np.inf)
-    approach = np.where(has, state.speed - _gather(state.speed, target), 0.0)
-    return idm_acceleration(state.speed, gap, approach, **drivers.idm())
+def _follow_many(speed: FloatArray, params: dict[str, NDArray], length: FloatArray, position: FloatArray,
+                 target_position: FloatArray, target_speed: FloatArray, target_length: FloatArray,
+                 has_target: BoolArray) -> FloatArray:
+    """IDM acceleration of drivers towards stacked targets (free road where has_target is False)."""
+    gap = np.where(has_target, target_position - position - 0.5 * (length + target_length), np.inf)
+    approach = np.where(has_target, speed - target_speed, 0.0)
+    return idm_acceleration(speed, gap, approach, **params)
 
 
 def step(state: TrafficState, drivers: Drivers, config: SimConfig) -> tuple[TrafficState, StepRecord]:
@@ -130,76 +123,92 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig) -> tuple[Traf
     """
     road, dt = config.road, config.road.dt
     exists = drivers.exists
-    x, v = state.position, state.speed
-    n_vehicles = x.shape[1]
+    x, v, length = state.position, state.speed, drivers.length
+    n_episodes, n_vehicles = x.shape
+    rows = np.arange(n_episodes)[:, None] * n_vehicles
 
-    # 1. neighbours: dx[e, i, j] = x_j − x_i
+    def take(values: NDArray, index: IntArray) -> NDArray:  # values[e, index[..., e, i]]
+        return np.take(values, rows + np.maximum(index, 0))
+
+    # 1. neighbours: dx[e, i, j] = x_j − x_i; nearest ahead / behind in each lane
     dx = x[:, None, :] - x[:, :, None]
-    other = exists[:, None, :] & ~np.eye(n_vehicles, dtype=bool)[None]
     in_main = (state.lane == MAIN_LANE) & exists
     in_ramp = (state.lane == RAMP_LANE) & exists
-    ahead = dx > 0.0
-    leader_main = _nearest(dx, ahead & other & in_main[:, None, :])
-    follower_main = _nearest(-dx, ~ahead & other & in_main[:, None, :])
-    leader_ramp = _nearest(dx, ahead & other & in_ramp[:, None, :])
-    follower_ramp = _nearest(-dx, ~ahead & other & in_ramp[:, None, :])
+    ahead = dx > 0.0  # never i itself
+    not_self = ~np.eye(n_vehicles, dtype=bool)
+    behind = ~ahead & not_self
+    lane_of_j = np.stack([in_main, in_ramp])[:, :, None, :]  # (2, E, 1, V)
+    leader_main, leader_ramp = _nearest(dx, ahead & lane_of_j)
+    follower_main, follower_ramp = _nearest(-dx, behind & lane_of_j)
     leader = np.where(in_main, leader_main, np.where(in_ramp, leader_ramp, NO_VEHICLE))
 
     # 2. the merger of each main-road driver: the nearest merge-side vehicle that is not beyond
     #    its leader, while the driver has not passed the ramp's end or the merger is ahead of it
     merge_side = exists & ((state.lane == RAMP_LANE) | (state.merge_state == MERGING))
-    x_leader = np.where(leader_main != NO_VEHICLE, _gather(x, leader_main), np.inf)
+    has_leader_main = leader_main != NO_VEHICLE
+    x_leader = np.where(has_leader_main, take(x, leader_main), np.inf)
     not_beyond_leader = (x[:, None, :] < x_leader[:, :, None]) | (
         np.arange(n_vehicles)[None, None, :] == leader_main[:, :, None])
     relevant = (x[:, :, None] < road.ramp_end) | ahead
-    merger = _nearest(np.abs(dx), other & merge_side[:, None, :] & not_beyond_leader & relevant)
+    merger = _nearest(np.abs(dx), not_self & merge_side[:, None, :] & not_beyond_leader & relevant)
     merger = np.where(in_main, merger, NO_VEHICLE)
     has_merger = merger != NO_VEHICLE
 
-    # 3. attention (C-IDM with the sticky, lane-entry and emergency rules)
-    x_m, v_m = _gather(x, merger), _gather(v, merger)
-    accel_to_merger = _follow(state, drivers, merger)
-    time_to_merge_merger = (road.main_center - _gather(state.lateral, merger)) / config.scenario.lateral_speed
+    # 3. every IDM demand of every driver at once: towards (main leader, ramp leader, merger, ramp end)
+    params = drivers.idm()
+    targets = np.stack([leader_main, leader_ramp, merger])
+    has_target = np.concatenate([(targets != NO_VEHICLE), np.ones((1,) + x.shape, dtype=bool)])
+    target_x = np.concatenate([take(x, targets), np.broadcast_to(road.ramp_end, (1,) + x.shape)])
+    target_v = np.concatenate([take(v, targets), np.zeros((1,) + x.shape)])
+    target_len = np.concatenate([take(length, targets), np.zeros((1,) + x.shape)])
+    accel_target, accel_ramp_leader, accel_to_merger, accel_ramp_end = _follow_many(
+        v, params, length, x, target_x, target_v, target_len, has_target)
+
+    # 4. attention (C-IDM with the sticky, lane-entry and emergency rules)
+    x_m, v_m = target_x[2], target_v[2]
+    time_to_merge_merger = (road.main_center - take(state.lateral, merger)) / config.scenario.lateral_speed
     time_to_merge_ego = (x_m + v_m * time_to_merge_merger - x) / np.maximum(v, MIN_TTM_SPEED)
     possible = (has_merger & (x < x_m) & (x_leader >= x_m) & (x_m >= road.ramp_start)
-                & (_gather(state.merge_state, merger) == MERGING))
+                & (take(state.merge_state, merger) == MERGING))
     attention = possible & (
         (state.attended == merger)
-        | (_gather(state.lane, merger) == MAIN_LANE)
+        | (take(state.lane, merger) == MAIN_LANE)
         | (accel_to_merger < drivers.safe_braking)
         | ((time_to_merge_merger < drivers.politeness * time_to_merge_ego)
            & (accel_to_merger > -drivers.max_decel)))
 
-    # 4. accelerations
-    accel_target = _follow(state, drivers, leader_main)
+    # 5. accelerations: main road follows leader or merger; the ramp follows its leader and its end
     accel_main = np.where(attention, accel_to_merger, accel_target)
-    ramp_end_gap = road.ramp_end - x - 0.5 * drivers.length
-    accel_ramp_end = idm_acceleration(v, ramp_end_gap, v, **drivers.idm())
-    accel_ramp = np.minimum(_follow(state, drivers, leader_ramp), accel_ramp_end)
-    merging = state.merge_state == MERGING
-    accel_ramp = np.where(merging, np.minimum(accel_ramp, accel_target), accel_ramp)
-    accel = np.where(in_main, accel_main, np.where(in_ramp, accel_ramp, 0.0))
+    accel_ramp = np.minimum(accel_ramp_leader, accel_ramp_end)
+    accel_ramp_merging = np.where(state.merge_state == MERGING, np.minimum(accel_ramp, accel_target), accel_ramp)
+    accel = np.where(in_main, accel_main, np.where(in_ramp, accel_ramp_merging, 0.0))
 
-    # 5. MOBIL for ramp vehicles inside the merge section
+    # 6. MOBIL for ramp vehicles inside the merge section: the followers' demands before and after
     can_decide = in_ramp & (state.merge_state == KEEP_LANE) & (x >= road.ramp_start) & (x <= road.ramp_end)
-    new_follower, old_follower = follower_main, follower_ramp
-    has_new, has_old = new_follower != NO_VEHICLE, follower_ramp != NO_VEHICLE
-    me = np.broadcast_to(np.arange(n_vehicles), x.shape)
-    new_after = _pair_accel(state, drivers, new_follower, me)
-    old_after = np.minimum(_pair_accel(state, drivers, old_follower, leader_ramp),
-                           _pair_ramp_end(state, drivers, old_follower, road.ramp_end))
-    decide = can_decide & mobil_decision(
-        merger_accel=accel_ramp, merger_accel_after=accel_target,
-        new_follower_accel=np.where(has_new, _gather(accel, new_follower), 0.0),
-        new_follower_accel_after=np.where(has_new, new_after, 0.0),
-        old_follower_accel=np.where(has_old, _gather(accel, old_follower), 0.0),
-        old_follower_accel_after=np.where(has_old, old_after, 0.0),
-        politeness=drivers.politeness, safe_braking=drivers.safe_braking,
-        accel_threshold=drivers.accel_threshold)
+    decide = np.zeros_like(can_decide)
+    if can_decide.any():
+        has_new, has_old = follower_main != NO_VEHICLE, follower_ramp != NO_VEHICLE
+        followers = np.stack([follower_main, follower_ramp, follower_ramp])  # → me, → my ramp leader, → end
+        f_params = {k: take(p, followers) for k, p in params.items()}
+        ramp_leader_x = np.where(leader_ramp != NO_VEHICLE, target_x[1], road.ramp_end)
+        after = _follow_many(
+            take(v, followers), f_params, take(length, followers), take(x, followers),
+            np.stack([x, ramp_leader_x, np.broadcast_to(road.ramp_end, x.shape)]),
+            np.stack([v, np.where(leader_ramp != NO_VEHICLE, target_v[1], 0.0), np.zeros(x.shape)]),
+            np.stack([length, np.where(leader_ramp != NO_VEHICLE, target_len[1], 0.0), np.zeros(x.shape)]),
+            np.stack([np.ones(x.shape, bool), leader_ramp != NO_VEHICLE, np.ones(x.shape, bool)]))
+        new_after, old_after = after[0], np.minimum(after[1], after[2])
+        decide = can_decide & mobil_decision(
+            merger_accel=accel_ramp, merger_accel_after=accel_target,
+            new_follower_accel=np.where(has_new, take(accel, follower_main), 0.0),
+            new_follower_accel_after=np.where(has_new, new_after, 0.0),
+            old_follower_accel=np.where(has_old, take(accel, follower_ramp), 0.0),
+            old_follower_accel_after=np.where(has_old, old_after, 0.0),
+            politeness=drivers.politeness, safe_braking=drivers.safe_braking,
+            accel_threshold=drivers.accel_threshold)
 
-    # 6. integrate: x += v·dt + a·dt²/2, v += a·dt, with a stop instead of reversing
-    accel = np.where(v + accel * dt < 0.0, -v / dt, accel)
-    accel = np.where(exists, accel, 0.0)
+    # 7. integrate: x += v·dt + a·dt²/2, v += a·dt, with a stop instead of reversing
+    accel = np.where(exists, np.where(v + accel * dt < 0.0, -v / dt, accel), 0.0)
     new_x = x + v * dt + 0.5 * accel * dt * dt
     new_v = np.maximum(v + accel * dt, 0.0)
     merge_state = np.where(decide, MERGING, state.merge_state).astype(np.int8)
@@ -211,30 +220,11 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig) -> tuple[Traf
     new_state = TrafficState(position=new_x, speed=new_v, lateral=lateral, lane=lane, merge_state=merge_state,
                              attended=np.where(attention, merger, NO_VEHICLE), step=state.step + 1)
 
-    # 7. collisions: overlapping footprints after the step
-    collision = footprints_overlap(new_x, lateral, drivers.length, exists)
+    # 8. collisions: overlapping footprints after the step
+    collision = footprints_overlap(new_x, lateral, length, exists)
     record = StepRecord(accel=accel, leader=leader, merger=merger, attention=attention,
                         merge_decision=decide, collision=collision)
     return new_state, record
-
-
-def _pair_accel(state: TrafficState, drivers: Drivers, follower: IntArray, target: IntArray) -> FloatArray:
-    """IDM acceleration of vehicle follower[e, i] if it followed target[e, i] (free road if none)."""
-    f_x, f_v = _gather(state.position, follower), _gather(state.speed, follower)
-    has = target != NO_VEHICLE
-    gap = np.where(has, _gather(state.position, target) - f_x - 0.5 * (
-        _gather(drivers.length, follower) + _gather(drivers.length, target)), np.inf)
-    approach = np.where(has, f_v - _gather(state.speed, target), 0.0)
-    params = {k: _gather(p, follower) for k, p in drivers.idm().items()}
-    return idm_acceleration(f_v, gap, approach, **params)
-
-
-def _pair_ramp_end(state: TrafficState, drivers: Drivers, follower: IntArray, ramp_end: float) -> FloatArray:
-    """IDM acceleration of vehicle follower[e, i] towards the ramp's end."""
-    f_x, f_v = _gather(state.position, follower), _gather(state.speed, follower)
-    gap = ramp_end - f_x - 0.5 * _gather(drivers.length, follower)
-    params = {k: _gather(p, follower) for k, p in drivers.idm().items()}
-    return idm_acceleration(f_v, gap, f_v, **params)
 
 
 def footprints_overlap(position: FloatArray, lateral: FloatArray, length: FloatArray,

@@ -1,0 +1,152 @@
+"""
+A plain per-vehicle Python version of `world.step`, for checking and for benchmarks.
+
+It makes the same decisions as the vectorised step, one driver at a time with scalar math, in
+the order a reader would write them. Tests hold the two equal; `bench/bench_simulator.py` reports
+the vectorised step's speed-up over this one.
+"""
+
+from __future__ import annotations
+
+import math
+
+from nidm_ros.sim.config import MAIN_LANE, RAMP_LANE, SimConfig
+from nidm_ros.sim.idm import ACCEL_EXPONENT, MIN_GAP_EPSILON
+from nidm_ros.sim.world import KEEP_LANE, MERGED, MERGING, MIN_TTM_SPEED, NO_VEHICLE
+
+IDM_NAMES = ('desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')
+
+
+def _idm(p: dict, speed: float, gap: float, approach: float) -> float:
+    gap = max(gap, MIN_GAP_EPSILON)
+    d_des = p['min_gap'] + max(p['time_headway'] * speed
+                               + speed * approach / (2.0 * math.sqrt(p['max_accel'] * p['max_decel'])), 0.0)
+    interaction = 0.0 if math.isinf(gap) else (d_des / gap) ** 2
+    return p['max_accel'] * (1.0 - (speed / p['desired_speed']) ** ACCEL_EXPONENT - interaction)
+
+
+def reference_step(vehicles: list[dict], config: SimConfig) -> tuple[list[dict], list[dict]]:
+    """
+    Advance one episode by one step, vehicle by vehicle.
+
+    :param vehicles: one dict per vehicle with position, speed, lateral, lane, merge_state, attended,
+        length and the driver parameters.
+    :param config: road and scenario.
+    :return: the vehicles after the step, and per vehicle its accel, leader, merger, attention,
+        merge_decision.
+    """
+    road, dt = config.road, config.road.dt
+    n = len(vehicles)
+
+    def follow(i: int, j: int) -> float:
+        me = vehicles[i]
+        if j == NO_VEHICLE:
+            return _idm(me, me['speed'], math.inf, 0.0)
+        other = vehicles[j]
+        gap = other['position'] - me['position'] - 0.5 * (me['length'] + other['length'])
+        return _idm(me, me['speed'], gap, me['speed'] - other['speed'])
+
+    def nearest(i: int, lane: int, ahead: bool) -> int:
+        best, best_d = NO_VEHICLE, math.inf
+        for j in range(n):
+            if j == i or vehicles[j]['lane'] != lane:
+                continue
+            d = vehicles[j]['position'] - vehicles[i]['position']
+            if (d > 0.0) == ahead and abs(d) < best_d:
+                best, best_d = j, abs(d)
+        return best
+
+    records = []
+    for i, me in enumerate(vehicles):
+        leader_main, leader_ramp = nearest(i, MAIN_LANE, True), nearest(i, RAMP_LANE, True)
+        rec = {'leader': leader_main if me['lane'] == MAIN_LANE else leader_ramp, 'merger': NO_VEHICLE,
+               'attention': False, 'merge_decision': False, 'leader_main': leader_main,
+               'leader_ramp': leader_ramp, 'follower_main': nearest(i, MAIN_LANE, False),
+               'follower_ramp': nearest(i, RAMP_LANE, False)}
+        if me['lane'] == MAIN_LANE:
+            x_leader = vehicles[leader_main]['position'] if leader_main != NO_VEHICLE else math.inf
+            best_d = math.inf
+            for j, other in enumerate(vehicles):
+                if j == i or not (other['lane'] == RAMP_LANE or other['merge_state'] == MERGING):
+                    continue
+                d = other['position'] - me['position']
+                if not (other['position'] < x_leader or j == leader_main):
+                    continue
+                if not (me['position'] < road.ramp_end or d > 0.0):
+                    continue
+                if abs(d) < best_d:
+                    rec['merger'], best_d = j, abs(d)
+            m = rec['merger']
+            if m != NO_VEHICLE:
+                merger = vehicles[m]
+                to_merger = follow(i, m)
+                ttm_merger = (road.main_center - merger['lateral']) / config.scenario.lateral_speed
+                ttm_ego = (merger['position'] + merger['speed'] * ttm_merger - me['position']) / max(
+                    me['speed'], MIN_TTM_SPEED)
+                possible = (me['position'] < merger['position'] and x_leader >= merger['position']
+                            and merger['position'] >= road.ramp_start and merger['merge_state'] == MERGING)
+                rec['attention'] = possible and (
+                    me['attended'] == m or merger['lane'] == MAIN_LANE or to_merger < me['safe_braking']
+                    or (ttm_merger < me['politeness'] * ttm_ego and to_merger > -me['max_decel']))
+            rec['accel'] = follow(i, m) if rec['attention'] else follow(i, leader_main)
+        else:
+            end_gap = road.ramp_end - me['position'] - 0.5 * me['length']
+            accel = min(follow(i, leader_ramp), _idm(me, me['speed'], end_gap, me['speed']))
+            rec['accel_ramp'] = accel
+            if me['merge_state'] == MERGING:
+                accel = min(accel, follow(i, leader_main))
+            rec['accel'] = accel
+        records.append(rec)
+
+    for i, me in enumerate(vehicles):  # MOBIL, on the accelerations everyone chose above
+        rec = records[i]
+        if not (me['lane'] == RAMP_LANE and me['merge_state'] == KEEP_LANE
+                and road.ramp_start <= me['position'] <= road.ramp_end):
+            continue
+        after = follow(i, rec['leader_main'])
+        n_, o_ = rec['follower_main'], rec['follower_ramp']
+        new_now = records[n_]['accel'] if n_ != NO_VEHICLE else 0.0
+        new_after = follow(n_, i) if n_ != NO_VEHICLE else 0.0
+        old_now = records[o_]['accel'] if o_ != NO_VEHICLE else 0.0
+        if o_ != NO_VEHICLE:
+            other = vehicles[o_]
+            end_gap = road.ramp_end - other['position'] - 0.5 * other['length']
+            old_after = min(follow(o_, rec['leader_ramp']), _idm(other, other['speed'], end_gap, other['speed']))
+        else:
+            old_after = 0.0
+        safe = new_after > me['safe_braking'] and after > me['safe_braking']
+        incentive = (after - rec['accel_ramp']) + me['politeness'] * ((new_after - new_now) + (old_after - old_now))
+        rec['merge_decision'] = safe and incentive > me['accel_threshold']
+
+    moved = []
+    for me, rec in zip(vehicles, records):
+        a = rec['accel']
+        if me['speed'] + a * dt < 0.0:
+            a = -me['speed'] / dt
+        rec['accel'] = a
+        new = dict(me, position=me['position'] + me['speed'] * dt + 0.5 * a * dt * dt,
+                   speed=max(me['speed'] + a * dt, 0.0), attended=rec['merger'] if rec['attention'] else NO_VEHICLE)
+        if rec['merge_decision']:
+            new['merge_state'] = MERGING
+        if new['merge_state'] == MERGING:
+            new['lateral'] = min(me['lateral'] + config.scenario.lateral_speed * dt, road.main_center)
+            if new['lateral'] >= road.lane_boundary:
+                new['lane'] = MAIN_LANE
+            if new['lateral'] >= road.main_center:
+                new['merge_state'] = MERGED
+        moved.append(new)
+    return moved, [{k: r[k] for k in ('accel', 'leader', 'merger', 'attention', 'merge_decision')}
+                   for r in records]
+
+
+def vehicles_of(state, drivers, episode: int) -> list[dict]:
+    """The vehicles of one episode of a batched state, as reference_step takes them."""
+    out = []
+    for v in range(int(drivers.exists[episode].sum())):
+        row = {name: float(getattr(state, name)[episode, v]) for name in ('position', 'speed', 'lateral')}
+        row.update(lane=int(state.lane[episode, v]), merge_state=int(state.merge_state[episode, v]),
+                   attended=int(state.attended[episode, v]), length=float(drivers.length[episode, v]))
+        for name in IDM_NAMES + ('politeness', 'safe_braking', 'accel_threshold'):
+            row[name] = float(getattr(drivers, name)[episode, v])
+        out.append(row)
+    return out
