@@ -28,6 +28,8 @@ setup(
     entry_points={
         'console_scripts': [
             'nidm = nidm_ros.cli:main',
+            # `ros2 run` fallback where ros2cli is missing; hands over to the real ros2 where it exists
+            'ros2 = nidm_ros.ros2_run:console_main',
         ],
     },
 )

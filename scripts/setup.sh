@@ -24,7 +24,7 @@ mkdir -p "$stamps"
 : > "$log"
 pip() { "$venv/bin/python" -m pip --disable-pip-version-check "$@" >>"$log" 2>&1; }
 
-want=$(hash_of requirements.txt msg_defs/pyproject.toml)
+want=$(hash_of requirements.txt msg_defs/pyproject.toml msg_defs/build-requirements.txt)
 if [ "$(cat "$stamps/deps" 2>/dev/null)" != "$want" ]; then
   step "installing pinned dependencies (first time: about a minute)"
   pip install -q -U 'pip==26.3' || fail "pip upgrade"
@@ -34,13 +34,19 @@ if [ "$(cat "$stamps/deps" 2>/dev/null)" != "$want" ]; then
   fi
   echo "$want" > "$stamps/deps"
   rm -f "$stamps/msgs"
+  rm -rf "$root/msg_defs/build"  # its CMake cache names the old build tools
 fi
 
 if [ -f "$root/msg_defs/pyproject.toml" ]; then
   want=$(hash_of msg_defs)
   if [ "$(cat "$stamps/msgs" 2>/dev/null)" != "$want" ]; then
-    step "building the nidm_msgs interface package"
-    pip install -q --no-build-isolation --no-deps "$root/msg_defs" || fail "nidm_msgs build"
+    step "building the nidm_msgs interface package (first time: about a minute)"
+    if ! pip install -q --no-build-isolation --no-deps "$root/msg_defs"; then
+      # a build folder left by another venv or an interrupted build: retry once from scratch
+      rm -rf "$root/msg_defs/build"
+      pip install -q --no-build-isolation --no-deps "$root/msg_defs" || fail "nidm_msgs build"
+    fi
+    "$venv/bin/python" -c 'import nidm_msgs.msg' >>"$log" 2>&1 || fail "nidm_msgs import after build"
     echo "$want" > "$stamps/msgs"
   fi
 fi
