@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -112,24 +113,33 @@ def _follow_many(speed: FloatArray, params: dict[str, NDArray], length: FloatArr
     return idm_acceleration(speed, gap, approach, **params)
 
 
-def step(state: TrafficState, drivers: Drivers, config: SimConfig) -> tuple[TrafficState, StepRecord]:
+class Neighbours(NamedTuple):
+    """Who is around every vehicle, each field an index array (episodes, vehicles) or NO_VEHICLE."""
+
+    leader: IntArray
+    """The vehicle ahead in the vehicle's own lane."""
+    leader_main: IntArray
+    """The nearest main-lane vehicle ahead (the leader of a main-road vehicle, the target-lane leader of a ramp vehicle)."""
+    leader_ramp: IntArray
+    """The nearest ramp-lane vehicle ahead."""
+    follower_main: IntArray
+    """The nearest main-lane vehicle behind (or level)."""
+    follower_ramp: IntArray
+    """The nearest ramp-lane vehicle behind (or level)."""
+    merger: IntArray
+    """For a main-road driver, the on-ramp vehicle that concerns it."""
+
+
+def find_neighbours(state: TrafficState, drivers: Drivers, config: SimConfig) -> Neighbours:
     """
-    Advance every episode by one step of config.road.dt.
+    Find leaders, followers and the merger of every vehicle (phases 1 and 2 of `step`).
 
-    :param state: the traffic at time t.
-    :param drivers: the static driver parameters.
-    :param config: road and scenario.
-    :return: the traffic at t + dt, and what was decided at t.
+    The merger of a main-road driver is the nearest merge-side vehicle (in the ramp lane, or still
+    moving over) that is not beyond its leader, while the driver has not passed the ramp's end or
+    the merger is ahead of it.
     """
-    road, dt = config.road, config.road.dt
-    exists = drivers.exists
-    x, v, length = state.position, state.speed, drivers.length
-    n_episodes, n_vehicles = x.shape
-    rows = np.arange(n_episodes)[:, None] * n_vehicles
-
-    def take(values: NDArray, index: IntArray) -> NDArray:  # values[e, index[..., e, i]]
-        return np.take(values, rows + np.maximum(index, 0))
-
+    exists, x = drivers.exists, state.position
+    n_vehicles = x.shape[1]
     # 1. neighbours: dx[e, i, j] = x_j − x_i; nearest ahead / behind in each lane
     dx = x[:, None, :] - x[:, :, None]
     in_main = (state.lane == MAIN_LANE) & exists
@@ -142,17 +152,79 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig) -> tuple[Traf
     follower_main, follower_ramp = _nearest(-dx, behind & lane_of_j)
     leader = np.where(in_main, leader_main, np.where(in_ramp, leader_ramp, NO_VEHICLE))
 
-    # 2. the merger of each main-road driver: the nearest merge-side vehicle that is not beyond
-    #    its leader, while the driver has not passed the ramp's end or the merger is ahead of it
+    # 2. the merger of each main-road driver
     merge_side = exists & ((state.lane == RAMP_LANE) | (state.merge_state == MERGING))
-    has_leader_main = leader_main != NO_VEHICLE
-    x_leader = np.where(has_leader_main, take(x, leader_main), np.inf)
+    x_leader = np.where(leader_main != NO_VEHICLE, np.take_along_axis(x, np.maximum(leader_main, 0), 1), np.inf)
     not_beyond_leader = (x[:, None, :] < x_leader[:, :, None]) | (
         np.arange(n_vehicles)[None, None, :] == leader_main[:, :, None])
-    relevant = (x[:, :, None] < road.ramp_end) | ahead
+    relevant = (x[:, :, None] < config.road.ramp_end) | ahead
     merger = _nearest(np.abs(dx), not_self & merge_side[:, None, :] & not_beyond_leader & relevant)
     merger = np.where(in_main, merger, NO_VEHICLE)
+    return Neighbours(leader, leader_main, leader_ramp, follower_main, follower_ramp, merger)
+
+
+def yields_to_merger(ego_position: NDArray, ego_speed: NDArray, leader_position: NDArray,
+                     merger_position: NDArray, merger_speed: NDArray, merger_lateral: NDArray,
+                     merger_merging: NDArray, has_merger: NDArray, attended_before: NDArray,
+                     accel_to_merger: NDArray, politeness: NDArray, safe_braking: NDArray,
+                     max_decel: NDArray, config: SimConfig) -> BoolArray:
+    """
+    Decide C-IDM attention: does the driver yield to its merger (follow it instead of its leader)?
+
+    Possible only for a merger that has decided to merge, is ahead of the driver, not beyond its
+    leader and inside the merge section. Then the driver yields if it already did (sticky), if the
+    merger is already in its lane, in an emergency (following the merger needs braking harder
+    than b_safe), or if TTM_merger < C·TTM_ego and following needs no more than b_max.
+
+    :param leader_position: x of the leader, +inf without one [m].
+    :param merger_lateral: y of the merger [m]; it is in the main lane past the lane line.
+    :param merger_merging: whether the merger has decided and is moving over.
+    :param attended_before: whether the driver yielded to this same merger at the previous step.
+    :param accel_to_merger: the driver's IDM demand towards the merger [m/s²].
+    :return: True where the driver yields.
+    """
+    road = config.road
+    time_to_merge_merger = (road.main_center - merger_lateral) / config.scenario.lateral_speed
+    time_to_merge_ego = (merger_position + merger_speed * time_to_merge_merger - ego_position) / np.maximum(
+        ego_speed, MIN_TTM_SPEED)
+    possible = (has_merger & (ego_position < merger_position) & (leader_position >= merger_position)
+                & (merger_position >= road.ramp_start) & merger_merging)
+    return possible & (
+        attended_before
+        | (merger_lateral >= road.lane_boundary)
+        | (accel_to_merger < safe_braking)
+        | ((time_to_merge_merger < politeness * time_to_merge_ego) & (accel_to_merger > -max_decel)))
+
+
+def step(state: TrafficState, drivers: Drivers, config: SimConfig, accel_override: FloatArray | None = None,
+         merge_override: BoolArray | None = None) -> tuple[TrafficState, StepRecord]:
+    """
+    Advance every episode by one step of config.road.dt.
+
+    :param state: the traffic at time t.
+    :param drivers: the static driver parameters.
+    :param config: road and scenario.
+    :param accel_override: (episodes, vehicles) accelerations that replace the drivers' own where
+        not NaN (a learned model driving some vehicles) [m/s²]; speeds still never go negative.
+    :param merge_override: (episodes, vehicles) merge decisions that replace MOBIL's (replaying
+        the ground truth's decisions), for vehicles still in the ramp lane.
+    :return: the traffic at t + dt, and what was decided at t.
+    """
+    road, dt = config.road, config.road.dt
+    exists = drivers.exists
+    x, v, length = state.position, state.speed, drivers.length
+    n_episodes, n_vehicles = x.shape
+    rows = np.arange(n_episodes)[:, None] * n_vehicles
+
+    def take(values: NDArray, index: IntArray) -> NDArray:  # values[e, index[..., e, i]]
+        return np.take(values, rows + np.maximum(index, 0))
+
+    leader, leader_main, leader_ramp, follower_main, follower_ramp, merger = find_neighbours(
+        state, drivers, config)
+    in_main = (state.lane == MAIN_LANE) & exists
+    in_ramp = (state.lane == RAMP_LANE) & exists
     has_merger = merger != NO_VEHICLE
+    x_leader = np.where(leader_main != NO_VEHICLE, take(x, leader_main), np.inf)
 
     # 3. every IDM demand of every driver at once: towards (main leader, ramp leader, merger, ramp end)
     params = drivers.idm()
@@ -165,28 +237,25 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig) -> tuple[Traf
         v, params, length, x, target_x, target_v, target_len, has_target)
 
     # 4. attention (C-IDM with the sticky, lane-entry and emergency rules)
-    x_m, v_m = target_x[2], target_v[2]
-    time_to_merge_merger = (road.main_center - take(state.lateral, merger)) / config.scenario.lateral_speed
-    time_to_merge_ego = (x_m + v_m * time_to_merge_merger - x) / np.maximum(v, MIN_TTM_SPEED)
-    possible = (has_merger & (x < x_m) & (x_leader >= x_m) & (x_m >= road.ramp_start)
-                & (take(state.merge_state, merger) == MERGING))
-    attention = possible & (
-        (state.attended == merger)
-        | (take(state.lane, merger) == MAIN_LANE)
-        | (accel_to_merger < drivers.safe_braking)
-        | ((time_to_merge_merger < drivers.politeness * time_to_merge_ego)
-           & (accel_to_merger > -drivers.max_decel)))
+    attention = yields_to_merger(
+        x, v, x_leader, target_x[2], target_v[2], take(state.lateral, merger),
+        take(state.merge_state, merger) == MERGING, has_merger, state.attended == merger, accel_to_merger,
+        drivers.politeness, drivers.safe_braking, drivers.max_decel, config)
 
     # 5. accelerations: main road follows leader or merger; the ramp follows its leader and its end
     accel_main = np.where(attention, accel_to_merger, accel_target)
     accel_ramp = np.minimum(accel_ramp_leader, accel_ramp_end)
     accel_ramp_merging = np.where(state.merge_state == MERGING, np.minimum(accel_ramp, accel_target), accel_ramp)
     accel = np.where(in_main, accel_main, np.where(in_ramp, accel_ramp_merging, 0.0))
+    if accel_override is not None:
+        accel = np.where(np.isnan(accel_override), accel, accel_override)
 
     # 6. MOBIL for ramp vehicles inside the merge section: the followers' demands before and after
     can_decide = in_ramp & (state.merge_state == KEEP_LANE) & (x >= road.ramp_start) & (x <= road.ramp_end)
     decide = np.zeros_like(can_decide)
-    if can_decide.any():
+    if merge_override is not None:
+        decide = merge_override & in_ramp & (state.merge_state == KEEP_LANE)
+    elif can_decide.any():
         has_new, has_old = follower_main != NO_VEHICLE, follower_ramp != NO_VEHICLE
         followers = np.stack([follower_main, follower_ramp, follower_ramp])  # → me, → my ramp leader, → end
         f_params = {k: take(p, followers) for k, p in params.items()}

@@ -1,0 +1,233 @@
+"""
+The training dataset: simulated episodes cut into 3 s history / 5 s future windows.
+
+`build_dataset` simulates the episodes, follows every main-road driver as a track, keeps the
+windows whose ego has a leader throughout (the authors' rule; the lead car is never predicted)
+and that contain some acceleration (|a| > 0.1 m/s² in the history and in the future), splits
+70/30 by episode and fits the standardisation statistics on the training split only (the
+authors' code fitted them on both splits). The file carries its metadata: seed, simulator
+config, feature names and units, scaler, window sizes and a format tag, so that training can
+refuse a dataset it does not understand.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nidm_ros import __version__
+from nidm_ros.data.features import (CH, FEATURES, LEADER_FEATURES, MERGER_FEATURES, N_FEATURES,
+                                    SCALED_FEATURES, TRACK_CHANNELS, episode_tracks, scene_features)
+from nidm_ros.sim.config import ConfigError, SimConfig
+from nidm_ros.sim.episodes import simulate
+
+DATASET_FORMAT = 'nidm_ros.dataset/1'
+
+
+class DatasetError(ValueError):
+    """A dataset file is missing, corrupt or of another format."""
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """How episodes become training windows."""
+
+    episodes: int = 500
+    """Number of simulated episodes."""
+    seed: int = 2021
+    """Seed of the episodes (episode k spawns from SeedSequence([seed, k]))."""
+    history_steps: int = 30
+    """Length of the motion history, 3 s at 10 Hz."""
+    future_steps: int = 50
+    """Length of the predicted future, 5 s at 10 Hz."""
+    train_fraction: float = 0.7
+    """Share of episodes in the training split; the rest is validation."""
+    min_activity: float = 0.1
+    """A window is kept only if |a| exceeds this somewhere in its history and in its future [m/s²]."""
+    split_seed: int = 2021
+    """Seed of the episode shuffle that makes the split."""
+
+    def validate(self) -> 'DatasetConfig':
+        """Raise ConfigError for sizes that make no window."""
+        if self.episodes < 2:
+            raise ConfigError('dataset.episodes: need at least 2 episodes (one per split)')
+        if self.history_steps < 1 or self.future_steps < 1:
+            raise ConfigError('dataset: history_steps and future_steps must be positive')
+        if not 0.0 < self.train_fraction < 1.0:
+            raise ConfigError('dataset.train_fraction: must be strictly between 0 and 1')
+        return self
+
+
+@dataclass(frozen=True)
+class Scaler:
+    """Standardisation statistics, fitted on the training split only."""
+
+    feature_mean: list[float]
+    """Mean of each of the 13 features over training rows where the feature is defined."""
+    feature_std: list[float]
+    """Standard deviation of each feature (1 for merger_exists, which is not scaled)."""
+    fill: list[float]
+    """Value of a feature whose vehicle is missing: its training mean (the paper's dummy value)."""
+    accel_mean: float
+    """Mean of the future ego accelerations [m/s²]."""
+    accel_std: float
+    """Standard deviation of the future ego accelerations [m/s²]."""
+    displacement_mean: list[float]
+    """Mean of the ego displacement x^{t+k} − x^t for k = 1..future_steps [m]."""
+    displacement_std: list[float]
+    """Standard deviation of that displacement per step [m]."""
+
+
+@dataclass
+class Dataset:
+    """Tracks, windows and metadata; windows index tracks as (track, start)."""
+
+    tracks: NDArray[np.float32]
+    """(n_tracks, steps, len(TRACK_CHANNELS)) raw channels."""
+    windows: NDArray[np.int64]
+    """(n_windows, 2): track index and the step t at which prediction starts."""
+    split: NDArray[np.bool_]
+    """(n_windows,) True for training windows, False for validation."""
+    track_info: dict[str, NDArray]
+    """Per track: episode, vehicle, ψ (aggressiveness) and the true driver parameters."""
+    scaler: Scaler
+    config: DatasetConfig
+    sim_config: SimConfig
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def history_steps(self) -> int:
+        return self.config.history_steps
+
+    @property
+    def future_steps(self) -> int:
+        return self.config.future_steps
+
+    def features(self) -> NDArray[np.float32]:
+        """(n_tracks, steps, 13) unscaled features of every track step, missing vehicles filled."""
+        return scene_features(self.tracks, np.asarray(self.scaler.fill, np.float32),
+                              self.sim_config.road.ramp_end).astype(np.float32)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the dataset to one .npz file with its metadata."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = dict(self.meta, format=DATASET_FORMAT, version=__version__, config=asdict(self.config),
+                    sim_config=self.sim_config.to_dict(), scaler=asdict(self.scaler),
+                    channels=list(TRACK_CHANNELS), features=[list(f) for f in FEATURES])
+        np.savez_compressed(path, meta=np.array(json.dumps(meta)), tracks=self.tracks, windows=self.windows,
+                            split=self.split, **{f'info_{k}': v for k, v in self.track_info.items()})
+        return path
+
+    @staticmethod
+    def load(path: str | Path) -> 'Dataset':
+        """Read a dataset; raise DatasetError if it is not one this version understands."""
+        path = Path(path)
+        if not path.is_file():
+            raise DatasetError(f'{path}: no such dataset file (make one with `nidm dataset`)')
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                meta = json.loads(str(data['meta']))
+                arrays = {k: data[k] for k in data.files if k != 'meta'}
+        except (OSError, ValueError, KeyError) as error:
+            raise DatasetError(f'{path}: not a readable nidm dataset ({error})') from None
+        if meta.get('format') != DATASET_FORMAT:
+            raise DatasetError(f'{path}: dataset format {meta.get("format")!r}, expected {DATASET_FORMAT!r}')
+        if meta.get('channels') != list(TRACK_CHANNELS) or meta.get('features') != [list(f) for f in FEATURES]:
+            raise DatasetError(f'{path}: its channels or features differ from this version of nidm_ros; '
+                               'rebuild it with `nidm dataset`')
+        return Dataset(tracks=arrays.pop('tracks'), windows=arrays.pop('windows'), split=arrays.pop('split'),
+                       track_info={k[5:]: v for k, v in arrays.items() if k.startswith('info_')},
+                       scaler=Scaler(**meta['scaler']), config=DatasetConfig(**meta['config']),
+                       sim_config=SimConfig.from_dict(meta['sim_config']),
+                       meta={k: meta[k] for k in ('seed', 'created_s', 'version') if k in meta})
+
+
+def find_windows(tracks: NDArray[np.float32], has_leader: NDArray[np.bool_],
+                 config: DatasetConfig) -> NDArray[np.int64]:
+    """
+    Find every (track, t) whose history t−H+1..t and future t..t+F are usable.
+
+    :return: (n_windows, 2) track index and prediction start t.
+    """
+    h, f = config.history_steps, config.future_steps
+    n_tracks, n_steps, _ = tracks.shape
+    starts = np.arange(h, n_steps - f)  # t − h + 1 ≥ 1, so a^{t−1} exists in every history row
+    if len(starts) == 0:
+        raise ConfigError(f'episodes of {n_steps} steps are too short for {h} + {f} step windows')
+    span = np.arange(-h + 1, f + 1)  # rows of one window, the last one for x^{t+F}
+    rows = starts[:, None] + span[None, :]  # (n_starts, h + f)
+    leader_ok = has_leader[:, rows].all(axis=2)  # (n_tracks, n_starts)
+    active = np.abs(tracks[..., CH['ego_accel']]) > config.min_activity
+    history_active = active[:, rows[:, :h]].any(axis=2)
+    future_active = active[:, rows[:, h - 1:h - 1 + f]].any(axis=2)
+    keep = leader_ok & history_active & future_active
+    track, start = np.nonzero(keep)
+    return np.stack([track, starts[start]], axis=1).astype(np.int64)
+
+
+def fit_scaler(tracks: NDArray[np.float32], windows: NDArray[np.int64], ramp_end: float,
+               config: DatasetConfig) -> Scaler:
+    """Fit the feature, acceleration and displacement statistics on the given (training) windows."""
+    h, f = config.history_steps, config.future_steps
+    used = np.zeros(tracks.shape[:2], dtype=bool)
+    for offset in range(-h + 1, f):
+        used[windows[:, 0], windows[:, 1] + offset] = True
+    rows = tracks[used].astype(np.float64)  # (n_rows, C)
+    raw = scene_features(rows, np.zeros(N_FEATURES), ramp_end)
+    mean, std = np.zeros(N_FEATURES), np.ones(N_FEATURES)
+    for i in range(N_FEATURES):
+        if i in LEADER_FEATURES:
+            present = rows[:, CH['leader_exists']] > 0.5
+        elif i in MERGER_FEATURES:
+            present = rows[:, CH['merger_exists']] > 0.5
+        else:
+            present = np.ones(len(rows), dtype=bool)
+        values = raw[present, i] if present.any() else np.zeros(1)
+        mean[i] = values.mean()
+        if i < SCALED_FEATURES:
+            std[i] = max(values.std(), 1e-6)
+    mean[SCALED_FEATURES:], std[SCALED_FEATURES:] = 0.0, 1.0
+    t = windows[:, 1]
+    future = t[:, None] + np.arange(f)[None, :]
+    accel = tracks[windows[:, 0][:, None], future, CH['ego_accel']].astype(np.float64)
+    position = tracks[windows[:, 0][:, None], np.concatenate([t[:, None], future + 1], axis=1),
+                      CH['ego_position']].astype(np.float64)
+    displacement = position[:, 1:] - position[:, :1]
+    return Scaler(feature_mean=mean.tolist(), feature_std=std.tolist(), fill=mean.tolist(),
+                  accel_mean=float(accel.mean()), accel_std=float(max(accel.std(), 1e-6)),
+                  displacement_mean=displacement.mean(axis=0).tolist(),
+                  displacement_std=np.maximum(displacement.std(axis=0), 1e-6).tolist())
+
+
+def build_dataset(config: DatasetConfig = DatasetConfig(), sim_config: SimConfig = SimConfig(),
+                  progress: bool = False) -> Dataset:
+    """
+    Simulate episodes and cut them into windows, split by episode, with a training-only scaler.
+
+    :param config: dataset sizes, seed and split.
+    :param sim_config: the world.
+    :param progress: show a progress bar while simulating.
+    """
+    config.validate()
+    sim_config.validate()
+    started = time.perf_counter()
+    log = simulate(sim_config, config.seed, config.episodes, progress=progress)
+    tracks, info = episode_tracks(log, sim_config)
+    windows = find_windows(tracks, info.pop('has_leader'), config)
+    rng = np.random.default_rng(config.split_seed)
+    shuffled = rng.permutation(log.episode_index)
+    train_episodes = set(shuffled[:int(round(config.train_fraction * len(shuffled)))].tolist())
+    split = np.isin(info['episode'][windows[:, 0]], list(train_episodes))
+    if split.all() or not split.any():
+        raise ConfigError('dataset: the split left one side without windows; use more episodes')
+    scaler = fit_scaler(tracks, windows[split], sim_config.road.ramp_end, config)
+    return Dataset(tracks=tracks, windows=windows, split=split, track_info=info, scaler=scaler,
+                   config=config, sim_config=sim_config,
+                   meta={'seed': config.seed, 'created_s': round(time.perf_counter() - started, 3)})

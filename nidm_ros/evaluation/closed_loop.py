@@ -1,0 +1,338 @@
+"""
+The paper's closed-loop protocol: models drive the main road in the simulator, jointly.
+
+For each fresh episode the ground-truth world runs 3 s to fill the motion history. Then every
+main-road vehicle except the lead is driven by the model for 10 s, all of them in one rollout,
+so predicted vehicles react to each other; the lead replays its ground-truth accelerations; the
+on-ramp vehicle keeps its ground-truth merge decision (and hence its lateral motion) but reacts
+longitudinally, with its true IDM parameters, to the predicted cars. (The authors' code replayed
+the on-ramp vehicle's accelerations blindly, so their mergers never reacted.)
+
+All K sampled traces of all episodes run as one batch: the world has episodes·K rows, and the
+model sees B·K rows, B being the number of predicted drivers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from nidm_ros.data.features import CH, episode_tracks, scene_features, standardize, state_channels
+from nidm_ros.learning.policy import Action, DriverPolicy
+from nidm_ros.sim.config import DRIVER_PARAMETERS, IDM_PARAMETERS, ConfigError, SimConfig
+from nidm_ros.sim.drivers import Drivers
+from nidm_ros.sim.episodes import EpisodeLog, simulate
+from nidm_ros.sim.idm import idm_acceleration
+from nidm_ros.sim.world import (MERGING, NO_VEHICLE, TrafficState, find_neighbours, step,
+                                yields_to_merger)
+
+AUTHORS_COLLISION_DISTANCE = 3.0
+"""The authors' collision criterion: centre distance to the leader or a deciding merger ≤ 3 m [m]."""
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """The closed-loop evaluation's sizes and seeds."""
+
+    seed: int = 7
+    """Seed of the evaluation episodes; the training dataset uses 2021, so these are fresh."""
+    first_episode: int = 0
+    """Episodes are taken in order from this index."""
+    trajectories: int = 210
+    """m, the number of predicted drivers (whole episodes are taken until exactly m)."""
+    samples: int = 10
+    """n, the sampled traces per trajectory."""
+    history_steps: int = 30
+    """Ground-truth steps before the models take over (3 s)."""
+    horizon_steps: int = 100
+    """Steps driven by the model (10 s)."""
+
+
+@dataclass
+class Rollouts:
+    """The predicted and true futures of m drivers × n traces; time runs over the horizon."""
+
+    position: NDArray[np.float64]
+    """(m, n, H) predicted x after each step [m]."""
+    speed: NDArray[np.float64]
+    """(m, n, H) predicted v after each step [m/s]."""
+    accel: NDArray[np.float64]
+    """(m, n, H) applied accelerations [m/s²]."""
+    headway: NDArray[np.float64]
+    """(m, n, H) bumper gap to the vehicle ahead in the lane after each step, NaN without one [m]."""
+    true_position: NDArray[np.float64]
+    """(m, H) ground truth."""
+    true_speed: NDArray[np.float64]
+    true_accel: NDArray[np.float64]
+    true_headway: NDArray[np.float64]
+    collision: NDArray[np.bool_]
+    """(m, n) the driver's footprint overlapped another vehicle's at some step."""
+    collision_authors: NDArray[np.bool_]
+    """(m, n) the authors' criterion: centre distance ≤ 3 m to the leader or a deciding merger."""
+    true_attention: NDArray[np.bool_]
+    """(m, H) whether the true driver yielded to its merger at each step."""
+    true_merger_exists: NDArray[np.bool_]
+    """(m, H) whether the true driver had a merger."""
+    attention: NDArray[np.float64] | None
+    """(m, n, H) predicted merger attention w_m, or None for models without attention."""
+    idm_parameters: NDArray[np.float64] | None
+    """(m, n, 5) θ_IDM of each trace, or None."""
+    latent: NDArray[np.float64] | None
+    """(m, n, d) latent sample of each trace, or None."""
+    true_parameters: NDArray[np.float64]
+    """(m, 5) the drivers' true θ_IDM."""
+    aggressiveness: NDArray[np.float64]
+    """(m,) the drivers' ψ."""
+    episode: NDArray[np.int64]
+    """(m,) episode index of each driver."""
+    vehicle: NDArray[np.int64]
+    """(m,) vehicle index of each driver within its episode."""
+    dt: float = 0.1
+
+
+def select_episodes(sim_config: SimConfig, protocol: ProtocolConfig, log: EpisodeLog | None = None) -> list[int]:
+    """
+    Pick episodes in order until their predicted drivers add up to exactly m.
+
+    An episode whose drivers would overshoot m (or leave a remainder of one, which no episode
+    has) is skipped, so the count is exact.
+    """
+    chosen, count, index = [], 0, protocol.first_episode
+    batch = 64
+    while count < protocol.trajectories:
+        log = simulate(sim_config, protocol.seed, range(index, index + batch), steps=1)
+        for k in range(batch):
+            n = int(predicted_mask(log.drivers)[k].sum())
+            left = protocol.trajectories - count - n
+            if n and (left == 0 or left >= 2):  # episodes have at least two predicted drivers
+                chosen.append(index + k)
+                count += n
+            if count == protocol.trajectories:
+                break
+        index += batch
+        if index - protocol.first_episode > 100 * protocol.trajectories:
+            raise ConfigError('closed loop: cannot find episodes with the requested number of drivers')
+    return chosen
+
+
+def predicted_mask(drivers: Drivers) -> NDArray[np.bool_]:
+    """(episodes, vehicles) the drivers the models predict: on the main road, not the lead (index 0)."""
+    mask = drivers.exists & ~drivers.starts_on_ramp
+    mask[:, 0] = False
+    return mask
+
+
+def _repeat(drivers: Drivers, k: int) -> Drivers:
+    return Drivers(**{n: np.repeat(a, k, axis=0) for n, a in drivers.as_arrays().items()})
+
+
+def _state_at(log: EpisodeLog, t: int, k: int) -> TrafficState:
+    """The logged state at step t, each episode repeated k times."""
+    attended = np.where(log.attention[:, t - 1], log.merger[:, t - 1], NO_VEHICLE) if t > 0 else \
+        np.full(log.position[:, 0].shape, NO_VEHICLE)
+    return TrafficState(**{n: np.repeat(getattr(log, n)[:, t], k, axis=0) for n in (
+        'position', 'speed', 'lateral', 'lane', 'merge_state')}, attended=np.repeat(attended, k, axis=0), step=t)
+
+
+def run_closed_loop(policy: DriverPolicy, scaler: Any, sim_config: SimConfig = SimConfig(),
+                    protocol: ProtocolConfig = ProtocolConfig(), episodes: list[int] | None = None,
+                    generator_seed: int = 0, progress: bool = False) -> Rollouts:
+    """
+    Drive every predicted driver with the policy for the horizon, K traces each, jointly.
+
+    :param policy: the model (any DriverPolicy).
+    :param scaler: the feature statistics the model was trained with (feature_mean, feature_std, fill).
+    :param episodes: the episode indices; `select_episodes` by default.
+    :param generator_seed: seeds torch's generator for the latent samples.
+    :return: the predicted and true futures.
+    """
+    sim_config.validate()
+    k, h0, horizon = protocol.samples, protocol.history_steps, protocol.horizon_steps
+    episodes = select_episodes(sim_config, protocol) if episodes is None else list(episodes)
+    truth = simulate(sim_config, protocol.seed, episodes, steps=h0 + horizon + 1)
+    mask = predicted_mask(truth.drivers)
+    ctrl_e, ctrl_v = np.nonzero(mask)  # (B,)
+    n_drivers = len(ctrl_e)
+    fill = np.asarray(scaler['fill'] if isinstance(scaler, dict) else scaler.fill)
+    ramp_end = sim_config.road.ramp_end
+
+    # 1. histories from the ground truth: rows h0−H+1 .. h0 of each predicted driver's track
+    tracks, info = episode_tracks(truth, sim_config)
+    track_of = {(int(e), int(v)): i for i, (e, v) in enumerate(zip(
+        np.searchsorted(truth.episode_index, info['episode']), info['vehicle']))}
+    rows = np.array([track_of[(int(e), int(v))] for e, v in zip(ctrl_e, ctrl_v)])
+    history = standardize(scene_features(tracks[rows, 1:h0 + 1].astype(np.float64), fill, ramp_end), scaler)
+
+    # 2. the world: every episode repeated K times, sample-major inside an episode
+    drivers = _repeat(truth.drivers, k)
+    state = _state_at(truth, h0, k)
+    prev_accel = np.repeat(truth.accel[:, h0 - 1], k, axis=0)
+    world_rows = (ctrl_e[:, None] * k + np.arange(k)[None, :]).reshape(-1)  # (B·K,) sample-major
+    world_cols = np.repeat(ctrl_v, k)
+    lead_rows = np.arange(len(episodes) * k)
+
+    dtype = next(policy.parameters(), torch.zeros((), dtype=torch.float64)).dtype  # the model's precision
+    torch.manual_seed(generator_seed)
+    with torch.no_grad():
+        rollout = policy.begin(torch.as_tensor(history, dtype=dtype), k)
+        idm = policy.idm_parameters(rollout)
+        latent = policy.latent(rollout)
+
+    shape = (n_drivers * k, horizon)
+    out = {n: np.zeros(shape) for n in ('position', 'speed', 'accel', 'headway')}
+    out['collision'] = np.zeros(n_drivers * k, dtype=bool)
+    out['collision_authors'] = np.zeros(n_drivers * k, dtype=bool)
+    attention = np.zeros(shape)
+    has_attention = False
+    iterator = range(horizon)
+    if progress:
+        from tqdm import tqdm
+        iterator = tqdm(iterator, desc=f'closed loop {policy.model_name}', unit='step', leave=False)
+    for i in iterator:
+        t = h0 + i
+        neighbours = find_neighbours(state, drivers, sim_config)
+        channels = state_channels(state, drivers, neighbours, prev_accel)[world_rows, world_cols]
+        features = standardize(scene_features(channels, fill, ramp_end), scaler)
+        with torch.no_grad():
+            action, rollout = policy.act(rollout, torch.as_tensor(features, dtype=dtype),
+                                         torch.as_tensor(channels, dtype=dtype))
+        override = np.full(state.position.shape, np.nan)
+        override[world_rows, world_cols] = action.accel.double().numpy()
+        override[lead_rows, 0] = np.repeat(truth.accel[:, t, 0], k)
+        state, record = step(state, drivers, sim_config, accel_override=override,
+                             merge_override=np.repeat(truth.merge_decision[:, t], k, axis=0))
+        prev_accel = record.accel
+        if action.attention is not None:
+            has_attention = True
+            attention[:, i] = action.attention[:, 1].double().numpy()
+        out['position'][:, i] = state.position[world_rows, world_cols]
+        out['speed'][:, i] = state.speed[world_rows, world_cols]
+        out['accel'][:, i] = record.accel[world_rows, world_cols]
+        out['headway'][:, i] = _headway(state, drivers, sim_config)[world_rows, world_cols]
+        out['collision'] |= record.collision[world_rows, world_cols]
+        out['collision_authors'] |= _authors_collision(state, drivers, sim_config)[world_rows, world_cols]
+
+    def per_driver(a: NDArray) -> NDArray:
+        return a.reshape((n_drivers, k) + a.shape[1:])
+
+    true_slice = slice(h0 + 1, h0 + horizon + 1)
+    true_headway = np.stack([_headway_of(truth, t, sim_config) for t in range(h0 + 1, h0 + horizon + 1)], axis=1)
+    return Rollouts(
+        position=per_driver(out['position']), speed=per_driver(out['speed']), accel=per_driver(out['accel']),
+        headway=per_driver(out['headway']),
+        true_position=truth.position[:, true_slice][ctrl_e, :, ctrl_v],
+        true_speed=truth.speed[:, true_slice][ctrl_e, :, ctrl_v],
+        true_accel=truth.accel[:, h0:h0 + horizon][ctrl_e, :, ctrl_v],
+        true_headway=true_headway[ctrl_e, :, ctrl_v],
+        collision=per_driver(out['collision']), collision_authors=per_driver(out['collision_authors']),
+        true_attention=truth.attention[:, h0:h0 + horizon][ctrl_e, :, ctrl_v],
+        true_merger_exists=(truth.merger[:, h0:h0 + horizon] != NO_VEHICLE)[ctrl_e, :, ctrl_v],
+        attention=per_driver(attention) if has_attention else None,
+        idm_parameters=None if idm is None else per_driver(idm.double().numpy()),
+        latent=None if latent is None else per_driver(latent.double().numpy()),
+        true_parameters=np.stack([getattr(truth.drivers, n)[ctrl_e, ctrl_v] for n in IDM_PARAMETERS], axis=1),
+        aggressiveness=truth.drivers.aggressiveness[ctrl_e, ctrl_v],
+        episode=truth.episode_index[ctrl_e], vehicle=ctrl_v.astype(np.int64), dt=sim_config.road.dt)
+
+
+def _headway(state: TrafficState, drivers: Drivers, config: SimConfig) -> NDArray[np.float64]:
+    """Bumper gap of every vehicle to the vehicle ahead in its lane, NaN without one."""
+    leader = find_neighbours(state, drivers, config).leader
+    safe = np.maximum(leader, 0)
+    gap = (np.take_along_axis(state.position, safe, 1) - state.position
+           - 0.5 * (drivers.length + np.take_along_axis(drivers.length, safe, 1)))
+    return np.where(leader != NO_VEHICLE, gap, np.nan)
+
+
+def _headway_of(log: EpisodeLog, t: int, config: SimConfig) -> NDArray[np.float64]:
+    state = TrafficState(**{n: getattr(log, n)[:, t] for n in ('position', 'speed', 'lateral', 'lane',
+                                                               'merge_state')},
+                         attended=np.full(log.position[:, t].shape, NO_VEHICLE))
+    return _headway(state, log.drivers, config)
+
+
+def _authors_collision(state: TrafficState, drivers: Drivers, config: SimConfig) -> NDArray[np.bool_]:
+    """The authors' test: centre distance ≤ 3 m to the leader, or to a merger that has decided, ahead."""
+    nb = find_neighbours(state, drivers, config)
+    x = state.position
+    close = np.zeros(x.shape, dtype=bool)
+    for index, need_decided in ((nb.leader, False), (nb.merger, True)):
+        safe = np.maximum(index, 0)
+        distance = np.take_along_axis(x, safe, 1) - x
+        ok = index != NO_VEHICLE
+        if need_decided:
+            ok &= np.take_along_axis(state.merge_state, safe, 1) >= MERGING
+        close |= ok & (distance >= 0.0) & (distance <= AUTHORS_COLLISION_DISTANCE)
+    return close
+
+
+class SimulatorPolicy(DriverPolicy):
+    """
+    The simulator's own driver as a model: IDM with each driver's true parameters and C-IDM attention.
+
+    The sanity anchor of the protocol: driven through begin/act like any model, it must reproduce
+    the ground truth exactly (zero RWSE, no collisions). It reads only the raw channels. The
+    sticky attention rule is kept per rollout; it assumes the merger is the same vehicle from
+    step to step, which holds with one on-ramp vehicle per episode (the default).
+    """
+
+    model_name = 'simulator'
+
+    def __init__(self, parameters: dict[str, NDArray[np.float64]], attending: NDArray[np.bool_],
+                 sim_config: SimConfig = SimConfig()):
+        """
+        Hold the true internal state of the predicted drivers.
+
+        :param parameters: per predicted driver (B,), every name in DRIVER_PARAMETERS.
+        :param attending: (B,) whether each driver yielded to its merger at the step before the rollout.
+        """
+        super().__init__()
+        self.driver_parameters = parameters
+        self.attending = np.asarray(attending, dtype=bool)
+        self.sim_config = sim_config
+
+    def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None) -> Any:
+        params = {n: np.repeat(np.asarray(p, dtype=np.float64), samples) for n, p in self.driver_parameters.items()}
+        return {'params': params, 'attending': np.repeat(self.attending, samples)}
+
+    def act(self, state: Any, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, Any]:
+        c = channels.double().numpy()
+        p = state['params']
+        idm = {n: p[n] for n in IDM_PARAMETERS}
+
+        def towards(role: str) -> NDArray[np.float64]:
+            exists = c[:, CH[f'{role}_exists']] > 0.5
+            gap = c[:, CH[f'{role}_position']] - c[:, CH['ego_position']] - 0.5 * (
+                c[:, CH['ego_length']] + c[:, CH[f'{role}_length']])
+            return idm_acceleration(c[:, CH['ego_speed']], np.where(exists, gap, np.inf),
+                                    np.where(exists, c[:, CH['ego_speed']] - c[:, CH[f'{role}_speed']], 0.0), **idm)
+
+        to_leader, to_merger = towards('leader'), towards('merger')
+        has_leader = c[:, CH['leader_exists']] > 0.5
+        has_merger = c[:, CH['merger_exists']] > 0.5
+        attending = yields_to_merger(
+            c[:, CH['ego_position']], c[:, CH['ego_speed']],
+            np.where(has_leader, c[:, CH['leader_position']], np.inf), c[:, CH['merger_position']],
+            c[:, CH['merger_speed']], c[:, CH['merger_lateral']], c[:, CH['merger_merging']] > 0.5, has_merger,
+            state['attending'] & has_merger, to_merger, p['politeness'], p['safe_braking'], p['max_decel'],
+            self.sim_config)
+        accel = np.where(attending, to_merger, to_leader)
+        weights = np.stack([~attending, attending], axis=1).astype(np.float64)
+        return (Action(torch.from_numpy(accel), torch.from_numpy(weights)),
+                dict(state, attending=attending))
+
+    def idm_parameters(self, state: Any) -> torch.Tensor:
+        return torch.from_numpy(np.stack([state['params'][n] for n in IDM_PARAMETERS], axis=1))
+
+
+def simulator_policy_for(sim_config: SimConfig, protocol: ProtocolConfig,
+                         episodes: list[int]) -> SimulatorPolicy:
+    """The SimulatorPolicy holding the true parameters of the predicted drivers of these episodes."""
+    log = simulate(sim_config, protocol.seed, episodes, steps=protocol.history_steps)
+    e, v = np.nonzero(predicted_mask(log.drivers))
+    return SimulatorPolicy({n: getattr(log.drivers, n)[e, v] for n in DRIVER_PARAMETERS},
+                           log.attention[e, -1, v], sim_config)

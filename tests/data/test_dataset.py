@@ -1,0 +1,100 @@
+"""The training dataset: windows, split, scaler and file format."""
+
+import json
+
+import numpy as np
+import pytest
+
+from nidm_ros.data.dataset import Dataset, DatasetConfig, DatasetError, build_dataset, fit_scaler
+from nidm_ros.data.features import CH, FEATURE_NAMES, scene_features
+
+
+@pytest.fixture(scope='module')
+def small():
+    return build_dataset(DatasetConfig(episodes=20, seed=3))
+
+
+def test_every_window_has_a_leader_throughout_and_fits_in_its_episode(small):
+    h, f = small.history_steps, small.future_steps
+    for track, t in small.windows[::50]:
+        rows = small.tracks[track, t - h + 1:t + f + 1]
+        assert len(rows) == h + f and (rows[:, CH['leader_exists']] == 1).all()
+
+
+def test_split_is_by_episode(small):
+    episode = small.track_info['episode'][small.windows[:, 0]]
+    train, val = set(episode[small.split]), set(episode[~small.split])
+    assert train and val and not train & val
+    assert len(train) == 14  # 70 % of 20 episodes
+
+
+def test_scaler_comes_from_the_training_split_only(small):
+    train_only = fit_scaler(small.tracks, small.windows[small.split], 300.0, small.config)
+    everything = fit_scaler(small.tracks, small.windows, 300.0, small.config)
+    assert small.scaler.feature_mean == train_only.feature_mean
+    assert small.scaler.feature_mean != everything.feature_mean
+
+
+def test_missing_merger_features_are_filled_with_training_means(small):
+    features = small.features()
+    no_merger = small.tracks[..., CH['merger_exists']] == 0
+    gap = FEATURE_NAMES.index('merger_gap')
+    assert np.allclose(features[no_merger][:, gap], small.scaler.fill[gap])
+    assert not np.isnan(features).any()
+
+
+def test_features_are_the_same_in_numpy_and_torch(small):
+    torch = pytest.importorskip('torch')
+    rows = small.tracks[:3, 40:60].astype(np.float64)
+    a = scene_features(rows, np.asarray(small.scaler.fill), 300.0)
+    b = scene_features(torch.from_numpy(rows), torch.tensor(small.scaler.fill, dtype=torch.float64), 300.0,
+                       xp=torch).numpy()
+    np.testing.assert_array_equal(a, b)
+
+
+def test_leader_gap_is_bumper_to_bumper(small):
+    track, t = small.windows[0]
+    rows = small.tracks[track, t:t + 2].astype(np.float64)
+    gap = scene_features(rows, np.zeros(13), 300.0)[:, FEATURE_NAMES.index('leader_gap')]
+    expected = rows[:, CH['leader_position']] - rows[:, CH['ego_position']] - 5.0
+    np.testing.assert_allclose(gap, expected)
+
+
+def test_round_trip_keeps_windows_scaler_and_metadata(small, tmp_path):
+    path = small.save(tmp_path / 'd.npz')
+    back = Dataset.load(path)
+    np.testing.assert_array_equal(back.windows, small.windows)
+    np.testing.assert_array_equal(back.tracks, small.tracks)
+    assert back.scaler == small.scaler and back.config == small.config
+    assert back.sim_config == small.sim_config and back.meta['seed'] == 3
+
+
+def test_loading_refuses_other_formats(small, tmp_path):
+    bad = tmp_path / 'other.npz'
+    np.savez(bad, meta=np.array(json.dumps({'format': 'something/9'})))
+    with pytest.raises(DatasetError, match='format'):
+        Dataset.load(bad)
+    junk = tmp_path / 'junk.npz'
+    junk.write_bytes(b'not a zip file')
+    with pytest.raises(DatasetError, match='not a readable'):
+        Dataset.load(junk)
+    with pytest.raises(DatasetError, match='no such dataset'):
+        Dataset.load(tmp_path / 'missing.npz')
+
+
+def test_live_state_channels_equal_the_logged_track_channels():
+    from nidm_ros.data.features import episode_tracks, state_channels
+    from nidm_ros.sim import SimConfig, find_neighbours, simulate, spawn, step
+    config = SimConfig()
+    log = simulate(config, seed=4, episodes=3, steps=60)
+    tracks, info = episode_tracks(log, config)
+    state, drivers = spawn(config, seed=4, episodes=range(3))
+    prev = np.zeros(state.position.shape)
+    for t in range(59):
+        live = state_channels(state, drivers, find_neighbours(state, drivers, config), prev)
+        for k, (e, v) in enumerate(zip(info['episode'], info['vehicle'])):
+            for name in ('ego_position', 'ego_prev_accel', 'leader_exists', 'leader_position', 'leader_prev_accel',
+                         'merger_exists', 'merger_position', 'merger_lateral', 'merger_merging', 'merger_speed'):
+                assert live[e, v, CH[name]] == pytest.approx(tracks[k, t, CH[name]], abs=1e-4), (name, t)
+        state, record = step(state, drivers, config)
+        prev = record.accel
