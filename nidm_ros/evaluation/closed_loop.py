@@ -21,18 +21,14 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from nidm_ros.data.features import CH, episode_tracks, scene_features, standardize, state_channels
+from nidm_ros.data.features import CH, episode_tracks, scene_features, standardize
 from nidm_ros.learning.policy import Action, DriverPolicy
+from nidm_ros.prediction.joint import headway, joint_rollout
 from nidm_ros.sim.config import DRIVER_PARAMETERS, IDM_PARAMETERS, ConfigError, SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import EpisodeLog, simulate
 from nidm_ros.sim.idm import idm_acceleration
-from nidm_ros.sim.world import (MERGING, NO_VEHICLE, TrafficState, find_neighbours, step,
-                                yields_to_merger)
-
-AUTHORS_COLLISION_DISTANCE = 3.0
-"""The authors' collision criterion: centre distance to the leader or a deciding merger ≤ 3 m [m]."""
-
+from nidm_ros.sim.world import NO_VEHICLE, TrafficState, find_neighbours, yields_to_merger
 
 @dataclass(frozen=True)
 class ProtocolConfig:
@@ -126,16 +122,12 @@ def predicted_mask(drivers: Drivers) -> NDArray[np.bool_]:
     return mask
 
 
-def _repeat(drivers: Drivers, k: int) -> Drivers:
-    return Drivers(**{n: np.repeat(a, k, axis=0) for n, a in drivers.as_arrays().items()})
-
-
-def _state_at(log: EpisodeLog, t: int, k: int) -> TrafficState:
-    """The logged state at step t, each episode repeated k times."""
+def _state_at(log: EpisodeLog, t: int) -> TrafficState:
+    """The logged state at step t (with the attention it carries from step t − 1)."""
     attended = np.where(log.attention[:, t - 1], log.merger[:, t - 1], NO_VEHICLE) if t > 0 else \
         np.full(log.position[:, 0].shape, NO_VEHICLE)
-    return TrafficState(**{n: np.repeat(getattr(log, n)[:, t], k, axis=0) for n in (
-        'position', 'speed', 'lateral', 'lane', 'merge_state')}, attended=np.repeat(attended, k, axis=0), step=t)
+    return TrafficState(**{n: getattr(log, n)[:, t] for n in ('position', 'speed', 'lateral', 'lane', 'merge_state')},
+                        attended=attended, step=t)
 
 
 def run_closed_loop(policy: DriverPolicy, scaler: Any, sim_config: SimConfig = SimConfig(),
@@ -167,107 +159,43 @@ def run_closed_loop(policy: DriverPolicy, scaler: Any, sim_config: SimConfig = S
     rows = np.array([track_of[(int(e), int(v))] for e, v in zip(ctrl_e, ctrl_v)])
     history = standardize(scene_features(tracks[rows, 1:h0 + 1].astype(np.float64), fill, ramp_end), scaler)
 
-    # 2. the world: every episode repeated K times, sample-major inside an episode
-    drivers = _repeat(truth.drivers, k)
-    state = _state_at(truth, h0, k)
-    prev_accel = np.repeat(truth.accel[:, h0 - 1], k, axis=0)
-    world_rows = (ctrl_e[:, None] * k + np.arange(k)[None, :]).reshape(-1)  # (B·K,) sample-major
-    world_cols = np.repeat(ctrl_v, k)
-    lead_rows = np.arange(len(episodes) * k)
-
-    dtype = next(policy.parameters(), torch.zeros((), dtype=torch.float64)).dtype  # the model's precision
-    torch.manual_seed(generator_seed)
-    with torch.no_grad():
-        rollout = policy.begin(torch.as_tensor(history, dtype=dtype), k)
-        idm = policy.idm_parameters(rollout)
-        latent = policy.latent(rollout)
-
-    shape = (n_drivers * k, horizon)
-    out = {n: np.zeros(shape) for n in ('position', 'speed', 'accel', 'headway')}
-    out['collision'] = np.zeros(n_drivers * k, dtype=bool)
-    out['collision_authors'] = np.zeros(n_drivers * k, dtype=bool)
-    attention = np.zeros(shape)
-    has_attention = False
-    iterator = range(horizon)
-    if progress:
-        from tqdm import tqdm
-        iterator = tqdm(iterator, desc=f'closed loop {policy.model_name}', unit='step', leave=False)
-    for i in iterator:
+    # 2. the joint rollout: the lead replays its accelerations, the on-ramp vehicle its merge decision
+    def script(i: int, state: TrafficState):
         t = h0 + i
-        neighbours = find_neighbours(state, drivers, sim_config)
-        channels = state_channels(state, drivers, neighbours, prev_accel)[world_rows, world_cols]
-        features = standardize(scene_features(channels, fill, ramp_end), scaler)
-        with torch.no_grad():
-            action, rollout = policy.act(rollout, torch.as_tensor(features, dtype=dtype),
-                                         torch.as_tensor(channels, dtype=dtype))
         override = np.full(state.position.shape, np.nan)
-        override[world_rows, world_cols] = action.accel.double().numpy()
-        override[lead_rows, 0] = np.repeat(truth.accel[:, t, 0], k)
-        state, record = step(state, drivers, sim_config, accel_override=override,
-                             merge_override=np.repeat(truth.merge_decision[:, t], k, axis=0))
-        prev_accel = record.accel
-        if action.attention is not None:
-            has_attention = True
-            attention[:, i] = action.attention[:, 1].double().numpy()
-        out['position'][:, i] = state.position[world_rows, world_cols]
-        out['speed'][:, i] = state.speed[world_rows, world_cols]
-        out['accel'][:, i] = record.accel[world_rows, world_cols]
-        out['headway'][:, i] = _headway(state, drivers, sim_config)[world_rows, world_cols]
-        out['collision'] |= record.collision[world_rows, world_cols]
-        out['collision_authors'] |= _authors_collision(state, drivers, sim_config)[world_rows, world_cols]
+        override[:, 0] = np.repeat(truth.accel[:, t, 0], k)
+        return override, np.repeat(truth.merge_decision[:, t], k, axis=0)
 
-    def per_driver(a: NDArray) -> NDArray:
-        return a.reshape((n_drivers, k) + a.shape[1:])
+    joint = joint_rollout(policy, scaler, _state_at(truth, h0), truth.drivers, truth.accel[:, h0 - 1], mask,
+                          history, k, horizon, sim_config, script, generator_seed,
+                          progress=f'closed loop {policy.model_name}' if progress else None)
+
+    def per_driver(a: NDArray | None) -> NDArray | None:
+        return None if a is None else a.reshape((n_drivers, k) + a.shape[1:])
 
     true_slice = slice(h0 + 1, h0 + horizon + 1)
-    true_headway = np.stack([_headway_of(truth, t, sim_config) for t in range(h0 + 1, h0 + horizon + 1)], axis=1)
+    true_headway = np.stack([_true_headway(truth, t, sim_config) for t in range(h0 + 1, h0 + horizon + 1)], axis=1)
     return Rollouts(
-        position=per_driver(out['position']), speed=per_driver(out['speed']), accel=per_driver(out['accel']),
-        headway=per_driver(out['headway']),
+        position=per_driver(joint.of_policy(joint.position)), speed=per_driver(joint.of_policy(joint.speed)),
+        accel=per_driver(joint.of_policy(joint.accel)), headway=per_driver(joint.of_policy(joint.headway)),
         true_position=truth.position[:, true_slice][ctrl_e, :, ctrl_v],
         true_speed=truth.speed[:, true_slice][ctrl_e, :, ctrl_v],
         true_accel=truth.accel[:, h0:h0 + horizon][ctrl_e, :, ctrl_v],
         true_headway=true_headway[ctrl_e, :, ctrl_v],
-        collision=per_driver(out['collision']), collision_authors=per_driver(out['collision_authors']),
+        collision=per_driver(joint.of_policy(joint.collision).any(axis=1)),
+        collision_authors=per_driver(joint.of_policy(joint.close_call).any(axis=1)),
         true_attention=truth.attention[:, h0:h0 + horizon][ctrl_e, :, ctrl_v],
         true_merger_exists=(truth.merger[:, h0:h0 + horizon] != NO_VEHICLE)[ctrl_e, :, ctrl_v],
-        attention=per_driver(attention) if has_attention else None,
-        idm_parameters=None if idm is None else per_driver(idm.double().numpy()),
-        latent=None if latent is None else per_driver(latent.double().numpy()),
+        attention=None if joint.attention is None else per_driver(joint.attention[..., 1]),
+        idm_parameters=per_driver(joint.idm_parameters), latent=per_driver(joint.latent),
         true_parameters=np.stack([getattr(truth.drivers, n)[ctrl_e, ctrl_v] for n in IDM_PARAMETERS], axis=1),
         aggressiveness=truth.drivers.aggressiveness[ctrl_e, ctrl_v],
         episode=truth.episode_index[ctrl_e], vehicle=ctrl_v.astype(np.int64), dt=sim_config.road.dt)
 
 
-def _headway(state: TrafficState, drivers: Drivers, config: SimConfig) -> NDArray[np.float64]:
-    """Bumper gap of every vehicle to the vehicle ahead in its lane, NaN without one."""
-    leader = find_neighbours(state, drivers, config).leader
-    safe = np.maximum(leader, 0)
-    gap = (np.take_along_axis(state.position, safe, 1) - state.position
-           - 0.5 * (drivers.length + np.take_along_axis(drivers.length, safe, 1)))
-    return np.where(leader != NO_VEHICLE, gap, np.nan)
-
-
-def _headway_of(log: EpisodeLog, t: int, config: SimConfig) -> NDArray[np.float64]:
-    state = TrafficState(**{n: getattr(log, n)[:, t] for n in ('position', 'speed', 'lateral', 'lane',
-                                                               'merge_state')},
-                         attended=np.full(log.position[:, t].shape, NO_VEHICLE))
-    return _headway(state, log.drivers, config)
-
-
-def _authors_collision(state: TrafficState, drivers: Drivers, config: SimConfig) -> NDArray[np.bool_]:
-    """The authors' test: centre distance ≤ 3 m to the leader, or to a merger that has decided, ahead."""
-    nb = find_neighbours(state, drivers, config)
-    x = state.position
-    close = np.zeros(x.shape, dtype=bool)
-    for index, need_decided in ((nb.leader, False), (nb.merger, True)):
-        safe = np.maximum(index, 0)
-        distance = np.take_along_axis(x, safe, 1) - x
-        ok = index != NO_VEHICLE
-        if need_decided:
-            ok &= np.take_along_axis(state.merge_state, safe, 1) >= MERGING
-        close |= ok & (distance >= 0.0) & (distance <= AUTHORS_COLLISION_DISTANCE)
-    return close
+def _true_headway(log: EpisodeLog, t: int, config: SimConfig) -> NDArray[np.float64]:
+    state = _state_at(log, t)
+    return headway(state, log.drivers, find_neighbours(state, log.drivers, config))
 
 
 class SimulatorPolicy(DriverPolicy):

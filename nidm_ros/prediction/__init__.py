@@ -1,0 +1,1 @@
+"""Joint closed-loop prediction of a traffic scene with any DriverPolicy (no rclpy)."""
