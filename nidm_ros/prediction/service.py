@@ -1,0 +1,377 @@
+"""
+The predictor's core: keep each vehicle's history, check the input, predict a scene jointly.
+
+The predictor node converts messages into `Scene` and `MergePlan` and a `Forecast` back into
+messages; everything in between is here and never imports rclpy.
+
+Who is predicted how:
+- main-road drivers with a leader (and merged on-ramp vehicles): the model, K samples, jointly,
+  so a follower reacts to its predicted leader;
+- the frontmost main-road vehicle (no leader; the models were trained on drivers with one):
+  constant speed;
+- an on-ramp or merging vehicle: its MergePlan when the planner sent one for it (its speed
+  profile is followed, and a plan whose lateral position rises starts the merge), otherwise the
+  simulator's IDM/MOBIL driver with mid-range (ψ = 0.5) parameters, reacting to the predicted cars.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nidm_ros.data.features import scene_features, standardize, state_channels
+from nidm_ros.learning.policy import DriverPolicy
+from nidm_ros.prediction.joint import joint_rollout
+from nidm_ros.sim.config import DRIVER_PARAMETERS, MAIN_LANE, RAMP_LANE, SimConfig
+from nidm_ros.sim.drivers import Drivers
+from nidm_ros.sim.world import KEEP_LANE, MERGED, MERGING, NO_VEHICLE, TrafficState, find_neighbours  # noqa: F401
+
+METHOD_MODEL, METHOD_PLAN, METHOD_CONSTANT_SPEED, METHOD_SIMULATOR = 0, 1, 2, 4
+"""How a vehicle was predicted (the VehiclePrediction.METHOD_* values)."""
+TIME_JUMP_FACTOR = 1.5
+"""A scene more than this many step durations after the previous one starts a new history."""
+
+
+@dataclass(frozen=True)
+class PredictorConfig:
+    """Settings of the predictor (the predictor node's ROS parameters derive from these fields)."""
+
+    model: str = 'nidm'
+    """Shipped model to load (models/<model>.pt) unless `checkpoint` names a file."""
+    checkpoint: str = ''
+    """Path of a checkpoint; empty: the shipped `model`."""
+    samples: int = 20
+    """K, sampled futures per predicted vehicle."""
+    horizon_steps: int = 50
+    """H, predicted steps (5 s at 10 Hz)."""
+    max_vehicles: int = 64
+    """Vehicles beyond this many in one scene are rejected (nearest to the ramp's end kept)."""
+    seed: int = 0
+    """Seed of the latent samples (each prediction reseeds with seed + scene step)."""
+
+    def validate(self) -> 'PredictorConfig':
+        """Raise ValueError for settings that cannot predict."""
+        if self.samples < 1 or self.horizon_steps < 1 or self.max_vehicles < 1:
+            raise ValueError('predictor: samples, horizon_steps and max_vehicles must be positive')
+        return self
+
+
+@dataclass(frozen=True)
+class VehicleObservation:
+    """One vehicle of a scene, SI units (the fields of nidm_msgs/VehicleState)."""
+
+    id: int
+    lane: int
+    position: float
+    lateral: float
+    speed: float
+    accel: float
+    """Acceleration applied over the last step [m/s²]."""
+    length: float
+    merge_state: int
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A snapshot of the traffic (nidm_msgs/TrafficScene)."""
+
+    stamp: float
+    """Simulation time [s]."""
+    episode: int
+    step: int
+    step_duration: float
+    vehicles: tuple[VehicleObservation, ...]
+
+
+@dataclass(frozen=True)
+class MergePlan:
+    """The planner's candidate trajectory of the merging vehicle (nidm_msgs/MergePlan)."""
+
+    vehicle_id: int
+    stamp: float
+    time_from_start: NDArray[np.float64]
+    position: NDArray[np.float64]
+    speed: NDArray[np.float64]
+    lateral: NDArray[np.float64]
+
+
+@dataclass
+class VehicleForecast:
+    """The K sampled futures of one vehicle; arrays (K, H)."""
+
+    vehicle_id: int
+    method: int
+    leader_id: int
+    merger_id: int
+    position: NDArray[np.float64]
+    speed: NDArray[np.float64]
+    accel: NDArray[np.float64]
+    lateral: NDArray[np.float64]
+    attention: NDArray[np.float64] | None = None
+    """(K, H, 2) (w_leader, w_merger) per step, for models with attention."""
+    idm_parameters: NDArray[np.float64] | None = None
+    """(K, 5) θ_IDM per sample in IDM_PARAMETERS order, for models with IDM parameters."""
+
+
+@dataclass
+class Forecast:
+    """Everything predicted from one scene."""
+
+    stamp: float
+    episode: int
+    step: int
+    step_duration: float
+    vehicles: list[VehicleForecast]
+    compute_time: float
+    """Seconds from `predict` being called to its return."""
+
+
+@dataclass
+class InputReport:
+    """What `update` did with a scene."""
+
+    accepted: int = 0
+    rejected: dict[int, str] = field(default_factory=dict)
+    """Vehicle id -> reason, for every vehicle left out."""
+    reset: str = ''
+    """Why the histories were reset ('' if they were not)."""
+
+
+class ScenePredictor:
+    """Holds the model and the recent scenes; `update` with each scene, then `predict`."""
+
+    def __init__(self, policy: DriverPolicy, scaler: Any, sim_config: SimConfig, history_steps: int,
+                 config: PredictorConfig = PredictorConfig(), model_name: str = '', model_version: str = ''):
+        self.policy = policy.eval()
+        self.scaler = scaler
+        self.sim_config = sim_config
+        self.history_steps = int(history_steps)
+        self.config = config.validate()
+        self.model_name = model_name or getattr(policy, 'model_name', 'policy')
+        self.model_version = model_version
+        self.fill = np.asarray(scaler['fill'] if isinstance(scaler, dict) else scaler.fill)
+        self._history: dict[int, deque] = {}
+        self._last: Scene | None = None
+        self._last_valid: list[VehicleObservation] = []
+
+    @classmethod
+    def from_checkpoint(cls, path: str, config: PredictorConfig = PredictorConfig()) -> 'ScenePredictor':
+        """Load a checkpoint (see nidm_ros.learning.checkpoint) and wrap it."""
+        from nidm_ros.learning.checkpoint import load_checkpoint
+        policy, info = load_checkpoint(path)
+        return cls(policy, info['scaler'], SimConfig.from_dict(info['sim_config']),
+                   info.get('dataset_config', {}).get('history_steps', 30), config,
+                   model_name=info['model_name'], model_version=str(info.get('version', '')))
+
+    # -- input -------------------------------------------------------------------------------
+
+    def update(self, scene: Scene) -> InputReport:
+        """
+        Check a scene, reset histories at an episode boundary or a time jump, and record it.
+
+        Bad vehicles (non-finite values, negative speed or length, unknown lane or merge state,
+        duplicate ids, too many vehicles) are left out with a reason; the rest are kept.
+        """
+        report = InputReport()
+        last = self._last
+        if last is not None:
+            dt = scene.step_duration if _finite_positive(scene.step_duration) else self.sim_config.road.dt
+            if scene.episode != last.episode:
+                report.reset = f'new episode {scene.episode}'
+            elif not math.isfinite(scene.stamp) or scene.stamp <= last.stamp:
+                report.reset = f'time went backwards ({last.stamp:.3f} s -> {scene.stamp:.3f} s)'
+            elif scene.stamp - last.stamp > TIME_JUMP_FACTOR * dt:
+                report.reset = f'time jumped by {scene.stamp - last.stamp:.3f} s'
+        if report.reset:
+            self._history.clear()
+        valid = self._check(scene.vehicles, report)
+        report.accepted = len(valid)
+        self._last, self._last_valid = scene, valid
+        if valid:
+            state, drivers = self._world(valid)
+            neighbours = find_neighbours(state, drivers, self.sim_config)
+            prev = np.array([[v.accel for v in valid]])
+            channels = state_channels(state, drivers, neighbours, prev)[0]  # (V, C)
+            seen = set()
+            for i, vehicle in enumerate(valid):
+                buffer = self._history.setdefault(vehicle.id, deque(maxlen=self.history_steps))
+                buffer.append(channels[i])
+                seen.add(vehicle.id)
+            for gone in set(self._history) - seen:  # a vehicle that left the scene starts afresh
+                del self._history[gone]
+        return report
+
+    def _check(self, vehicles: tuple[VehicleObservation, ...], report: InputReport) -> list[VehicleObservation]:
+        counts: dict[int, int] = {}
+        for v in vehicles:
+            counts[v.id] = counts.get(v.id, 0) + 1
+        valid = []
+        for v in vehicles:
+            reason = ''
+            if counts[v.id] > 1:
+                reason = 'duplicate id'
+            elif not all(math.isfinite(x) for x in (v.position, v.lateral, v.speed, v.accel, v.length)):
+                reason = 'non-finite value'
+            elif v.speed < 0.0:
+                reason = f'negative speed {v.speed:.3g} m/s'
+            elif v.length <= 0.0:
+                reason = f'non-positive length {v.length:.3g} m'
+            elif v.lane not in (MAIN_LANE, RAMP_LANE):
+                reason = f'unknown lane {v.lane}'
+            elif v.merge_state not in (KEEP_LANE, MERGING, MERGED):
+                reason = f'unknown merge state {v.merge_state}'
+            if reason:
+                report.rejected[v.id] = reason
+            else:
+                valid.append(v)
+        if len(valid) > self.config.max_vehicles:
+            end = self.sim_config.road.ramp_end
+            valid.sort(key=lambda v: abs(v.position - end))
+            for v in valid[self.config.max_vehicles:]:
+                report.rejected[v.id] = f'more than {self.config.max_vehicles} vehicles in the scene'
+            valid = valid[:self.config.max_vehicles]
+        return valid
+
+    def _world(self, vehicles: list[VehicleObservation]) -> tuple[TrafficState, Drivers]:
+        """The scene as a one-episode simulator state, with mid-range drivers for what it drives."""
+        n = len(vehicles)
+
+        def arr(name, dtype=np.float64):
+            return np.array([[getattr(v, name) for v in vehicles]], dtype=dtype)
+
+        middle = {name: np.full((1, n), 0.5 * (getattr(self.sim_config.drivers, name).aggressive
+                                               + getattr(self.sim_config.drivers, name).timid))
+                  for name in DRIVER_PARAMETERS}
+        drivers = Drivers(exists=np.ones((1, n), bool), starts_on_ramp=(arr('lane', int) == RAMP_LANE)
+                          | (arr('merge_state', int) != KEEP_LANE), length=arr('length'),
+                          aggressiveness=np.full((1, n), 0.5), **middle)
+        state = TrafficState(position=arr('position'), speed=arr('speed'), lateral=arr('lateral'),
+                             lane=arr('lane', np.int8), merge_state=arr('merge_state', np.int8),
+                             attended=np.full((1, n), NO_VEHICLE, dtype=np.int64))
+        return state, drivers
+
+    # -- prediction --------------------------------------------------------------------------
+
+    def predict(self, plan: MergePlan | None = None) -> Forecast:
+        """Predict every vehicle of the last scene `update` accepted."""
+        started = time.perf_counter()
+        scene = self._last
+        if scene is None:
+            raise RuntimeError('predict before any scene')
+        vehicles = self._last_valid
+        dt = self.sim_config.road.dt
+        if not vehicles:
+            return Forecast(scene.stamp, scene.episode, scene.step, dt, [], time.perf_counter() - started)
+        state, drivers = self._world(vehicles)
+        neighbours = find_neighbours(state, drivers, self.sim_config)
+        has_leader = neighbours.leader[0] != NO_VEHICLE
+        lane, merge_state = state.lane[0], state.merge_state[0]
+        driven = ((lane == MAIN_LANE) & (merge_state != MERGING) & has_leader)[None]
+        lead = (lane == MAIN_LANE) & (merge_state != MERGING) & ~has_leader
+        ids = [v.id for v in vehicles]
+        planned = -1
+        if plan is not None and plan.vehicle_id in ids:
+            planned = ids.index(plan.vehicle_id)
+            if lane[planned] == MAIN_LANE and merge_state[planned] != MERGING:
+                driven[0, planned] = False  # a plan always wins over the model
+
+        k, horizon = self.config.samples, self.config.horizon_steps
+        histories = np.stack([self._history_of(vehicles[i].id) for i in np.nonzero(driven[0])[0]]) \
+            if driven.any() else np.zeros((0, self.history_steps, len(self.fill)))
+        history = standardize(scene_features(histories, self.fill, self.sim_config.road.ramp_end), self.scaler)
+        prev = np.array([[v.accel for v in vehicles]])
+        plan_speed = self._plan_speeds(plan, scene, horizon) if planned >= 0 else None
+
+        def script(i: int, now: TrafficState):
+            override = np.full(now.position.shape, np.nan)
+            override[:, lead] = 0.0
+            merges = None
+            if plan_speed is not None:
+                override[:, planned] = (plan_speed[i] - now.speed[:, planned]) / dt
+                if plan.lateral.size and i == 0 and float(np.max(plan.lateral)) > vehicles[planned].lateral + 0.1:
+                    merges = np.zeros(now.position.shape, dtype=bool)
+                    merges[:, planned] = True
+            return override, merges
+
+        if driven.any():
+            joint = joint_rollout(self.policy, self.scaler, state, drivers, prev, driven, history, k, horizon,
+                                  self.sim_config, script, generator_seed=self.config.seed + scene.step)
+        else:
+            joint = None
+        forecasts = []
+        policy_index = {int(v): j for j, v in enumerate(np.nonzero(driven[0])[0])}
+        for i, vehicle in enumerate(vehicles):
+            method = METHOD_MODEL if driven[0, i] else METHOD_CONSTANT_SPEED if lead[i] else \
+                METHOD_PLAN if i == planned else METHOD_SIMULATOR
+            if joint is not None:
+                position, speed = joint.position[:, :, i], joint.speed[:, :, i]
+                accel, lateral = joint.accel[:, :, i], joint.lateral[:, :, i]
+            else:
+                position, speed, accel, lateral = _free_rollout(vehicle, k, horizon, dt)
+            forecast = VehicleForecast(
+                vehicle_id=vehicle.id, method=method,
+                leader_id=ids[neighbours.leader[0, i]] if neighbours.leader[0, i] != NO_VEHICLE else NO_VEHICLE,
+                merger_id=ids[neighbours.merger[0, i]] if neighbours.merger[0, i] != NO_VEHICLE else NO_VEHICLE,
+                position=position, speed=speed, accel=accel, lateral=lateral)
+            if method == METHOD_MODEL and joint is not None:
+                rows = slice(policy_index[i] * k, (policy_index[i] + 1) * k)
+                if joint.attention is not None:
+                    forecast.attention = joint.attention[rows]
+                if joint.idm_parameters is not None:
+                    forecast.idm_parameters = joint.idm_parameters[rows]
+            forecasts.append(forecast)
+        return Forecast(scene.stamp, scene.episode, scene.step, dt, forecasts, time.perf_counter() - started)
+
+    def _history_of(self, vehicle_id: int) -> NDArray[np.float64]:
+        """(H, C) the vehicle's last H channel rows, the oldest repeated while it has fewer."""
+        rows = list(self._history[vehicle_id])
+        rows = [rows[0]] * (self.history_steps - len(rows)) + rows
+        return np.asarray(rows)
+
+    def short_histories(self) -> list[int]:
+        """Ids of the last scene's vehicles whose history is shorter than the model's."""
+        return [v.id for v in self._last_valid if len(self._history.get(v.id, ())) < self.history_steps]
+
+    def _plan_speeds(self, plan: MergePlan, scene: Scene, horizon: int) -> NDArray[np.float64]:
+        """The plan's speed at the end of each predicted step, held at its last value after its end."""
+        times = scene.stamp + self.sim_config.road.dt * np.arange(1, horizon + 1) - plan.stamp
+        return np.interp(times, plan.time_from_start, plan.speed)
+
+
+def _finite_positive(x: float) -> bool:
+    return math.isfinite(x) and x > 0.0
+
+
+def _free_rollout(vehicle: VehicleObservation, samples: int, horizon: int, dt: float):
+    t = dt * np.arange(1, horizon + 1)
+    position = np.broadcast_to(vehicle.position + vehicle.speed * t, (samples, horizon)).copy()
+    speed = np.full((samples, horizon), vehicle.speed)
+    return position, speed, np.zeros((samples, horizon)), np.full((samples, horizon), vehicle.lateral)
+
+
+def check_plan(plan: MergePlan) -> str:
+    """'' if a plan is usable, else why not (lengths differ, times not increasing, bad values)."""
+    n = len(plan.time_from_start)
+    if n == 0:
+        return 'empty plan'
+    if len(plan.position) != n or len(plan.speed) != n or (len(plan.lateral) not in (0, n)):
+        return 'plan arrays differ in length'
+    if not (np.all(np.isfinite(plan.time_from_start)) and np.all(np.isfinite(plan.position))
+            and np.all(np.isfinite(plan.speed)) and np.all(np.isfinite(plan.lateral))):
+        return 'plan has non-finite values'
+    if np.any(np.diff(plan.time_from_start) <= 0.0):
+        return 'plan times are not strictly increasing'
+    if np.any(plan.speed < 0.0):
+        return 'plan has negative speeds'
+    return ''
+
+
+__all__ = ['Forecast', 'InputReport', 'MergePlan', 'METHOD_CONSTANT_SPEED', 'METHOD_MODEL', 'METHOD_PLAN',
+           'METHOD_SIMULATOR', 'PredictorConfig', 'Scene', 'ScenePredictor', 'VehicleForecast',
+           'VehicleObservation', 'check_plan']

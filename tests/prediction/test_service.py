@@ -1,0 +1,137 @@
+"""The predictor core: input checks, history resets, joint prediction, plans."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from nidm_ros.data.dataset import DatasetConfig, build_dataset
+from nidm_ros.data.features import CH
+from nidm_ros.learning.policy import Action, DriverPolicy
+from nidm_ros.prediction.service import (METHOD_CONSTANT_SPEED, METHOD_MODEL, METHOD_PLAN, METHOD_SIMULATOR,
+                                         MergePlan, PredictorConfig, Scene, ScenePredictor, VehicleObservation,
+                                         check_plan)
+from nidm_ros.sim import SimConfig, idm_acceleration
+
+
+class FollowLeader(DriverPolicy):
+    """IDM towards the leader with fixed parameters; no attention, no latent."""
+
+    model_name = 'follow'
+
+    def begin(self, history, samples, future=None):
+        assert history.ndim == 3 and history.shape[1:] == (30, 13) and torch.isfinite(history).all()
+        return None
+
+    def act(self, state, features, channels):
+        c = channels.double().numpy()
+        gap = c[:, CH['leader_position']] - c[:, CH['ego_position']] - 5.0
+        a = idm_acceleration(c[:, CH['ego_speed']], gap, c[:, CH['ego_speed']] - c[:, CH['leader_speed']],
+                             20.0, 1.5, 2.0, 2.0, 3.0)
+        return Action(torch.from_numpy(a), None), state
+
+
+@pytest.fixture(scope='module')
+def scaler():
+    return build_dataset(DatasetConfig(episodes=6, seed=2)).scaler
+
+
+def predictor(scaler, **config):
+    return ScenePredictor(FollowLeader(), scaler, SimConfig(), 30, PredictorConfig(samples=3, horizon_steps=20,
+                                                                                    **config))
+
+
+def vehicle(id, position, speed=15.0, lane=0, lateral=5.625, accel=0.0, merge_state=0, length=5.0):
+    return VehicleObservation(id=id, lane=lane, position=position, lateral=lateral, speed=speed, accel=accel,
+                              length=length, merge_state=merge_state)
+
+
+def scene(step, vehicles, episode=0, stamp=None):
+    return Scene(stamp=0.1 * step if stamp is None else stamp, episode=episode, step=step, step_duration=0.1,
+                 vehicles=tuple(vehicles))
+
+
+def traffic(step):
+    return [vehicle(1, 300.0 + 1.5 * step), vehicle(2, 260.0 + 1.5 * step), vehicle(3, 220.0 + 1.5 * step),
+            vehicle(7, 240.0, speed=0.0, lane=1, lateral=1.875)]
+
+
+def test_each_vehicle_is_predicted_by_the_right_method(scaler):
+    p = predictor(scaler)
+    for t in range(5):
+        p.update(scene(t, traffic(t)))
+    forecast = p.predict()
+    methods = {f.vehicle_id: f.method for f in forecast.vehicles}
+    assert methods == {1: METHOD_CONSTANT_SPEED, 2: METHOD_MODEL, 3: METHOD_MODEL, 7: METHOD_SIMULATOR}
+    for f in forecast.vehicles:
+        assert f.position.shape == (3, 20) and np.isfinite(f.position).all() and (f.speed >= 0).all()
+    assert sorted(p.short_histories()) == [1, 2, 3, 7]  # 5 of 30 history steps so far
+
+
+def test_bad_vehicles_are_left_out_with_a_reason_and_the_rest_predicted(scaler):
+    p = predictor(scaler)
+    bad = [vehicle(4, math.nan), vehicle(5, 100.0, speed=-2.0), vehicle(6, 90.0), vehicle(6, 80.0),
+           vehicle(8, 70.0, lane=5), vehicle(9, 60.0, length=0.0), vehicle(10, 50.0, speed=math.inf)]
+    report = p.update(scene(0, traffic(0) + bad))
+    assert report.accepted == 4
+    assert set(report.rejected) == {4, 5, 6, 8, 9, 10}
+    assert 'duplicate' in report.rejected[6] and 'negative speed' in report.rejected[5]
+    assert {f.vehicle_id for f in p.predict().vehicles} == {1, 2, 3, 7}
+
+
+def test_empty_scene_gives_an_empty_forecast(scaler):
+    p = predictor(scaler)
+    p.update(scene(0, []))
+    assert p.predict().vehicles == []
+
+
+def test_fifty_vehicles_are_predicted_and_more_than_the_limit_rejected(scaler):
+    p = predictor(scaler, max_vehicles=40)
+    many = [vehicle(i, 1000.0 - 20.0 * i) for i in range(50)]
+    report = p.update(scene(0, many))
+    assert report.accepted == 40 and len(report.rejected) == 10
+    assert len(p.predict().vehicles) == 40
+
+
+@pytest.mark.parametrize('change, words', [
+    (dict(episode=1), 'new episode'),
+    (dict(stamp=0.05), 'backwards'),
+    (dict(stamp=3.0), 'jumped'),
+])
+def test_episode_boundaries_and_time_jumps_reset_the_histories(scaler, change, words):
+    p = predictor(scaler)
+    for t in range(10):
+        p.update(scene(t, traffic(t)))
+    report = p.update(scene(**{'step': 10, 'vehicles': traffic(10), **change}))
+    assert words in report.reset
+    assert len(p._history[2]) == 1
+
+
+def test_followers_react_to_their_predicted_leaders(scaler):
+    # a slow leader 30 m ahead of a fast follower: the follower brakes in every sample
+    p = predictor(scaler)
+    p.update(scene(0, [vehicle(1, 400.0, speed=20.0), vehicle(2, 300.0, speed=5.0), vehicle(3, 270.0, speed=20.0)]))
+    forecast = {f.vehicle_id: f for f in p.predict().vehicles}
+    gap = forecast[2].position - forecast[3].position - 5.0
+    assert (forecast[3].accel[:, :5] < -1.0).all()
+    assert gap.min() > 0.0
+
+
+def test_the_merging_vehicle_follows_the_planners_speed_profile(scaler):
+    p = predictor(scaler)
+    p.update(scene(0, traffic(0)))
+    plan = MergePlan(vehicle_id=7, stamp=0.0, time_from_start=np.array([0.0, 2.0]), position=np.array([240.0, 250.0]),
+                     speed=np.array([0.0, 10.0]), lateral=np.array([1.875, 1.875]))
+    assert check_plan(plan) == ''
+    merger = next(f for f in p.predict(plan).vehicles if f.vehicle_id == 7)
+    assert merger.method == METHOD_PLAN
+    np.testing.assert_allclose(merger.speed[:, :20], np.broadcast_to(np.linspace(0.5, 10.0, 20), (3, 20)), atol=1e-9)
+
+
+def test_unusable_plans_are_named():
+    base = dict(vehicle_id=1, stamp=0.0, position=np.zeros(2), speed=np.zeros(2), lateral=np.zeros(0))
+    assert 'increasing' in check_plan(MergePlan(time_from_start=np.array([1.0, 1.0]), **base))
+    assert 'length' in check_plan(MergePlan(time_from_start=np.array([1.0]), **base))
+    assert 'empty' in check_plan(MergePlan(**{**base, 'position': np.zeros(0), 'speed': np.zeros(0)},
+                                           time_from_start=np.zeros(0)))
