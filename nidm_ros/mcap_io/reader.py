@@ -131,7 +131,7 @@ def _chunk_records(content: bytes, validate_crcs: bool) -> list:
 
 def _opcode_name(opcode: int) -> str:
     try:
-        return Opcode(opcode).name
+        return Opcode(opcode).name.lower().replace('_', ' ')
     except ValueError:
         return f'opcode 0x{opcode:02x}'
 
@@ -332,7 +332,10 @@ class BagReader:
                             f'{self.message_count} are readable')
             truncated = True
         self.truncated = truncated
-        """Whether messages of the bag are missing (the recorder was killed, a file is cut or gone)."""
+        """
+        Whether messages of the bag may be missing: a file ends before its summary (the recorder
+        was killed, or is still recording), is cut or corrupt, or a listed file is gone.
+        """
         self.complete = not truncated and all(index.complete for index in self._files) and (
             single or self.stored_metadata is not None)
         """Whether the bag needs no repair: complete files (and, for a folder, a metadata.yaml)."""
@@ -494,7 +497,7 @@ class BagReader:
             elif opcode == Opcode.MESSAGE:
                 records = [Message.read(ReadDataStream(io.BytesIO(content)), len(content))]
             else:
-                raise ValueError(f'found a {_opcode_name(opcode)} record where a chunk was expected')
+                raise ValueError(f'found a {_opcode_name(opcode)} record where a chunk or message was expected')
         except Exception as error:  # noqa: BLE001 - report any failure as a corrupt bag
             raise CorruptBagError(f'{path}: the chunk at byte {source.offset} cannot be read: {error}') from None
         return [r for r in records if isinstance(r, Message)]
