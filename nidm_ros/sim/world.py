@@ -139,28 +139,46 @@ def find_neighbours(state: TrafficState, drivers: Drivers, config: SimConfig) ->
     the merger is ahead of it.
     """
     exists, x = drivers.exists, state.position
-    n_vehicles = x.shape[1]
-    # 1. neighbours: dx[e, i, j] = x_j − x_i; nearest ahead / behind in each lane
-    dx = x[:, None, :] - x[:, :, None]
+    n_episodes, n_vehicles = x.shape
+    # 1. neighbours, from the vehicles sorted by position: per lane, the next and previous rank
+    order = np.argsort(x, axis=1, kind='stable')  # (E, V): rank -> slot
+    lane = np.take_along_axis(np.where(exists, state.lane, -1), order, axis=1)  # (E, V) by rank
+    rank = np.arange(n_vehicles)
+    found = {}
+    for name, code in (('main', MAIN_LANE), ('ramp', RAMP_LANE)):
+        in_lane = lane == code
+        after = np.minimum.accumulate(np.where(in_lane, rank, n_vehicles)[:, ::-1], axis=1)[:, ::-1]
+        before = np.maximum.accumulate(np.where(in_lane, rank, -1), axis=1)
+        ahead_rank = np.concatenate([after[:, 1:], np.full((n_episodes, 1), n_vehicles)], axis=1)
+        behind_rank = np.concatenate([np.full((n_episodes, 1), -1), before[:, :-1]], axis=1)
+        for role, r, none in (('leader', ahead_rank, n_vehicles), ('follower', behind_rank, -1)):
+            slot = np.where(r == none, NO_VEHICLE, np.take_along_axis(order, np.clip(r, 0, n_vehicles - 1), 1))
+            by_slot = np.empty_like(slot)
+            np.put_along_axis(by_slot, order, slot, axis=1)  # rank order -> slot order
+            found[f'{role}_{name}'] = by_slot
+    leader_main, leader_ramp = found['leader_main'], found['leader_ramp']
     in_main = (state.lane == MAIN_LANE) & exists
     in_ramp = (state.lane == RAMP_LANE) & exists
-    ahead = dx > 0.0  # never i itself
-    not_self = ~np.eye(n_vehicles, dtype=bool)
-    behind = ~ahead & not_self
-    lane_of_j = np.stack([in_main, in_ramp])[:, :, None, :]  # (2, E, 1, V)
-    leader_main, leader_ramp = _nearest(dx, ahead & lane_of_j)
-    follower_main, follower_ramp = _nearest(-dx, behind & lane_of_j)
     leader = np.where(in_main, leader_main, np.where(in_ramp, leader_ramp, NO_VEHICLE))
 
-    # 2. the merger of each main-road driver
+    # 2. the merger of each main-road driver, among the few merge-side vehicles (R of them)
     merge_side = exists & ((state.lane == RAMP_LANE) | (state.merge_state == MERGING))
-    x_leader = np.where(leader_main != NO_VEHICLE, np.take_along_axis(x, np.maximum(leader_main, 0), 1), np.inf)
-    not_beyond_leader = (x[:, None, :] < x_leader[:, :, None]) | (
-        np.arange(n_vehicles)[None, None, :] == leader_main[:, :, None])
-    relevant = (x[:, :, None] < config.road.ramp_end) | ahead
-    merger = _nearest(np.abs(dx), not_self & merge_side[:, None, :] & not_beyond_leader & relevant)
-    merger = np.where(in_main, merger, NO_VEHICLE)
-    return Neighbours(leader, leader_main, leader_ramp, follower_main, follower_ramp, merger)
+    n_side = int(merge_side.sum(axis=1).max()) if merge_side.size else 0
+    merger = np.full(x.shape, NO_VEHICLE)
+    if n_side:
+        side = np.argsort(~merge_side, axis=1, kind='stable')[:, :n_side]  # (E, R) merge-side slots first
+        side_ok = np.take_along_axis(merge_side, side, 1)[:, None, :]  # (E, 1, R)
+        x_side = np.take_along_axis(x, side, 1)[:, None, :]
+        x_leader = np.where(leader_main != NO_VEHICLE, np.take_along_axis(x, np.maximum(leader_main, 0), 1),
+                            np.inf)[:, :, None]
+        dx = x_side - x[:, :, None]  # (E, V, R)
+        candidate = (side_ok & (side[:, None, :] != rank[None, :, None])
+                     & ((x_side < x_leader) | (side[:, None, :] == leader_main[:, :, None]))
+                     & ((x[:, :, None] < config.road.ramp_end) | (dx > 0.0)))
+        nearest = _nearest(np.abs(dx), candidate)  # (E, V) index into side
+        merger = np.where(nearest == NO_VEHICLE, NO_VEHICLE, np.take_along_axis(side, np.maximum(nearest, 0), 1))
+        merger = np.where(in_main, merger, NO_VEHICLE)
+    return Neighbours(leader, leader_main, leader_ramp, found['follower_main'], found['follower_ramp'], merger)
 
 
 def yields_to_merger(ego_position: NDArray, ego_speed: NDArray, leader_position: NDArray,
