@@ -1,0 +1,275 @@
+"""
+The paper's four baselines behind the same begin/act interface as NIDM.
+
+- MLP: the current features -> 2 ReLU hidden layers -> a Gaussian over the acceleration (the
+  paper's "4-layer" MLP: input, two hidden, output), trained by the likelihood of a^t.
+- LSTM: the same Gaussian head on an LSTM over the history; in a rollout it re-encodes the
+  sliding window of the last H steps at every step, as in training.
+- Latent-MLP (Morton et al. 2017): a 2-layer LSTM encodes the history into Q(Z|history), with
+  the fixed prior N(0, I); an MLP on (Z, current features) gives a Gaussian mixture over the
+  acceleration (the paper's GMM; the authors' code had a single Gaussian). Trained, like a VAE,
+  to reconstruct the history's actions; at test time Z is drawn from Q(Z|history) once.
+- CVAE: NIDM without the IDM layer and attention; a per-step decoder maps (Z, h_x, current
+  features) to the acceleration, trained with NIDM's closed-loop rollout loss.
+
+The likelihood models work in standardised acceleration units and sample their action at every
+step (`stochastic = False` makes them return the mean or the most likely mode instead).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import torch
+from torch import nn
+
+from nidm_ros.data.dataset import Scaler
+from nidm_ros.data.features import N_FEATURES
+from nidm_ros.learning.batches import Batch
+from nidm_ros.learning.nidm import LOG_STD_RANGE, Gaussian, HistoryEncoder, LatentRolloutPolicy, StepNetwork
+from nidm_ros.learning.objective import LossContext
+from nidm_ros.learning.policy import Action, DriverPolicy
+from nidm_ros.learning.scene import repeat_rows
+
+HALF_LOG_TWO_PI = 0.5 * math.log(2.0 * math.pi)
+
+
+# ----------------------------------------------------------------------------------------------
+# configurations
+
+@dataclass(frozen=True)
+class MLPConfig:
+    """Sizes of the MLP policy."""
+
+    hidden: int = 128
+    """Units of each hidden layer."""
+    hidden_layers: int = 2
+    """Number of ReLU hidden layers."""
+
+
+@dataclass(frozen=True)
+class LSTMConfig:
+    """Sizes of the LSTM policy."""
+
+    hidden: int = 128
+    """Units of the history LSTM."""
+
+
+@dataclass(frozen=True)
+class LatentMLPConfig:
+    """Sizes and constants of Latent-MLP."""
+
+    encoder_hidden: int = 128
+    """Units of each layer of the history LSTM."""
+    encoder_layers: int = 2
+    """Layers of the history LSTM."""
+    latent_dim: int = 6
+    """Dimensions of Z."""
+    hidden: int = 128
+    """Units of each of the decoder's two ReLU hidden layers."""
+    components: int = 3
+    """Gaussians in the action mixture."""
+    kl_weight: float = 0.001
+    """Weight of KL(Q(Z|history) ‖ N(0, I)) (the authors' value)."""
+
+
+@dataclass(frozen=True)
+class CVAEConfig:
+    """Sizes and constants of the CVAE; the shared parts match NIDMConfig."""
+
+    history_hidden: int = 64
+    future_hidden: int = 32
+    belief_hidden: int = 128
+    latent_dim: int = 6
+    projection_hidden: int = 128
+    decoder_hidden: int = 64
+    """Hidden units of the per-step action decoder."""
+    leaky_slope: float = 0.3
+    kl_weight: float = 0.02
+
+
+# ----------------------------------------------------------------------------------------------
+# blocks
+
+def mlp(inputs: int, hidden: int, layers: int, outputs: int) -> nn.Sequential:
+    """inputs -> `layers` × (Linear, ReLU) of `hidden` units -> Linear(outputs)."""
+    modules: list[nn.Module] = []
+    for i in range(layers):
+        modules += [nn.Linear(inputs if i == 0 else hidden, hidden), nn.ReLU()]
+    modules.append(nn.Linear(hidden if layers else inputs, outputs))
+    return nn.Sequential(*modules)
+
+
+def gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Elementwise −log N(target; mean, exp(log_std)²)."""
+    return 0.5 * ((target - mean) * torch.exp(-log_std)) ** 2 + log_std + HALF_LOG_TWO_PI
+
+
+class LikelihoodPolicy(DriverPolicy):
+    """Base of the policies with an explicit action distribution, in standardised units."""
+
+    stochastic = True
+    """Sample actions (True) or take the mean / most likely mode (False)."""
+
+    def __init__(self, config, scaler: Scaler):
+        super().__init__()
+        self.config = config
+        self.register_buffer('accel_mean', torch.tensor(float(scaler.accel_mean)))
+        self.register_buffer('accel_std', torch.tensor(float(scaler.accel_std)))
+
+    def standardise(self, accel: torch.Tensor) -> torch.Tensor:
+        return (accel - self.accel_mean) / self.accel_std
+
+    def to_accel(self, standardised: torch.Tensor) -> torch.Tensor:
+        return self.accel_mean + self.accel_std * standardised
+
+    def gaussian_action(self, head: torch.Tensor) -> Action:
+        """(N, 2) mean and log std (standardised) -> a sampled (or mean) acceleration."""
+        mean, log_std = head[:, 0], torch.clamp(head[:, 1], *LOG_STD_RANGE)
+        value = mean + torch.exp(log_std) * torch.randn_like(mean) if self.stochastic else mean
+        return Action(accel=self.to_accel(value), attention=None)
+
+    def gaussian_loss(self, head: torch.Tensor, accel: torch.Tensor) -> dict[str, torch.Tensor]:
+        nll = gaussian_nll(head[..., 0], torch.clamp(head[..., 1], *LOG_STD_RANGE), self.standardise(accel)).mean()
+        return {'loss': nll, 'nll': nll}
+
+
+# ----------------------------------------------------------------------------------------------
+# MLP
+
+class MLPPolicy(LikelihoodPolicy):
+    """Gaussian policy on the current features."""
+
+    model_name = 'mlp'
+
+    def __init__(self, config: MLPConfig, scaler: Scaler):
+        super().__init__(config, scaler)
+        self.net = mlp(N_FEATURES, config.hidden, config.hidden_layers, 2)
+
+    def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None) -> None:
+        return None
+
+    def act(self, state: None, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, None]:
+        return self.gaussian_action(self.net(features)), state
+
+    def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
+        """Negative log-likelihood of a^t given the features of step t."""
+        return self.gaussian_loss(self.net(batch.history[:, -1]), batch.accel[:, 0])
+
+
+# ----------------------------------------------------------------------------------------------
+# LSTM
+
+class LSTMState(NamedTuple):
+    window: torch.Tensor
+    """(N, H − 1, 13) the standardised features of the steps before the current one."""
+
+
+class LSTMPolicy(LikelihoodPolicy):
+    """Gaussian policy on an LSTM over the last H steps."""
+
+    model_name = 'lstm'
+
+    def __init__(self, config: LSTMConfig, scaler: Scaler):
+        super().__init__(config, scaler)
+        self.encoder = HistoryEncoder(N_FEATURES, config.hidden)
+        self.head = nn.Linear(config.hidden, 2)
+
+    def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None) -> LSTMState:
+        # the first act receives the current step, the history's last row, again
+        return LSTMState(window=repeat_rows(history[:, :-1], samples))
+
+    def act(self, state: LSTMState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, LSTMState]:
+        window = torch.cat([state.window, features[:, None]], dim=1)  # (N, H, 13)
+        return self.gaussian_action(self.head(self.encoder(window))), LSTMState(window=window[:, 1:])
+
+    def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
+        """Negative log-likelihood of a^t given the history."""
+        return self.gaussian_loss(self.head(self.encoder(batch.history)), batch.accel[:, 0])
+
+
+# ----------------------------------------------------------------------------------------------
+# Latent-MLP
+
+class LatentMLPState(NamedTuple):
+    latent: torch.Tensor
+    """(N, latent_dim) Z, drawn once per rollout."""
+
+
+class LatentMLP(LikelihoodPolicy):
+    """Morton et al.'s latent policy: Z ~ Q(Z|history) against a N(0, I) prior, a GMM action head."""
+
+    model_name = 'latent_mlp'
+
+    def __init__(self, config: LatentMLPConfig, scaler: Scaler):
+        super().__init__(config, scaler)
+        self.encoder = HistoryEncoder(N_FEATURES, config.encoder_hidden, config.encoder_layers)
+        self.posterior = nn.Linear(config.encoder_hidden, 2 * config.latent_dim)
+        self.decoder = mlp(config.latent_dim + N_FEATURES, config.hidden, 2, 3 * config.components)
+
+    def belief(self, history: torch.Tensor) -> Gaussian:
+        mean, log_std = self.posterior(self.encoder(history)).chunk(2, dim=-1)
+        return Gaussian(mean, torch.clamp(log_std, *LOG_STD_RANGE))
+
+    def mixture(self, latent: torch.Tensor, features: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """(..., latent_dim), (..., 13) -> mixture log weights, means, log stds, each (..., components)."""
+        logits, mean, log_std = self.decoder(torch.cat([latent, features], dim=-1)).chunk(3, dim=-1)
+        return torch.log_softmax(logits, dim=-1), mean, torch.clamp(log_std, *LOG_STD_RANGE)
+
+    def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None) -> LatentMLPState:
+        return LatentMLPState(latent=self.belief(history).sample(samples))
+
+    def act(self, state: LatentMLPState, features: torch.Tensor,
+            channels: torch.Tensor) -> tuple[Action, LatentMLPState]:
+        log_weight, mean, log_std = self.mixture(state.latent, features)  # (N, M) each
+        if self.stochastic:
+            component = torch.multinomial(torch.exp(log_weight), 1)  # (N, 1)
+            value = mean.gather(1, component)[:, 0] + torch.exp(log_std.gather(1, component)[:, 0]) * \
+                torch.randn_like(mean[:, 0])
+        else:
+            value = mean.gather(1, log_weight.argmax(1, keepdim=True))[:, 0]
+        return Action(accel=self.to_accel(value), attention=None), state
+
+    def latent(self, state: LatentMLPState) -> torch.Tensor:
+        return state.latent
+
+    def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
+        """Mixture NLL of the history's actions from (Z, features of each row) + w·KL(Q ‖ N(0, I))."""
+        belief = self.belief(batch.history)
+        latent = belief.sample(1)  # (B, D)
+        steps = batch.history.shape[1]
+        log_weight, mean, log_std = self.mixture(latent[:, None].expand(-1, steps, -1), batch.history)  # (B, H, M)
+        target = self.standardise(batch.history_accel)[..., None]  # (B, H, 1)
+        nll = -torch.logsumexp(log_weight - gaussian_nll(mean, log_std, target), dim=-1).mean()
+        kl = (0.5 * (torch.exp(2 * belief.log_std) + belief.mean ** 2 - 1.0) - belief.log_std).mean()
+        return {'loss': nll + self.config.kl_weight * context.kl_scale * kl, 'nll': nll, 'kl': kl}
+
+
+# ----------------------------------------------------------------------------------------------
+# CVAE
+
+class CVAEState(NamedTuple):
+    latent: torch.Tensor
+    """(N, latent_dim) Z."""
+    decoder_context: torch.Tensor
+    """(N, decoder_hidden) the decoder's per-rollout first-layer term."""
+
+
+class CVAE(LatentRolloutPolicy):
+    """NIDM's encoders and loss with a free-form action decoder instead of the IDM and attention."""
+
+    model_name = 'cvae'
+
+    def __init__(self, config: CVAEConfig, scaler: Scaler):
+        super().__init__(config, scaler)
+        self.decoder = StepNetwork(config.latent_dim, config.history_hidden, config.projection_hidden,
+                                   config.decoder_hidden, 1, config.leaky_slope)
+
+    def start(self, h_x: torch.Tensor, latent: torch.Tensor) -> CVAEState:
+        return CVAEState(latent=latent, decoder_context=self.decoder.context(latent, h_x))
+
+    def act(self, state: CVAEState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, CVAEState]:
+        standardised = self.decoder(state.decoder_context, features)[:, 0]  # (N,)
+        return Action(accel=self.accel_mean + self.accel_std * standardised, attention=None), state

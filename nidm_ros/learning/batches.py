@@ -1,0 +1,88 @@
+"""
+Training batches: dataset windows gathered into tensors.
+
+A window (track, t) predicts from step t on: its history is rows t−H+1..t, its future actions
+a^t..a^{t+F−1}, its future positions x^{t+1}..x^{t+F}. The features of every track step are
+standardised once, up front; a batch is then a handful of gathers.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+
+from nidm_ros.data.dataset import Dataset, DatasetError
+from nidm_ros.data.features import CH, N_FEATURES, TRACK_CHANNELS
+from nidm_ros.learning.scene import FeatureScaler, observable
+
+
+class Batch(NamedTuple):
+    """B windows as tensors; all float32."""
+
+    history: torch.Tensor
+    """(B, H, 13) standardised features of rows t−H+1..t."""
+    future: torch.Tensor
+    """(B, F, 13) standardised features of rows t+1..t+F (they carry a^t..a^{t+F−1}), for the posterior."""
+    channels: torch.Tensor
+    """(B, F, C) raw observable channels of rows t..t+F−1, the other vehicles' states to teacher-force."""
+    accel: torch.Tensor
+    """(B, F) true ego accelerations a^t..a^{t+F−1} [m/s²]."""
+    displacement: torch.Tensor
+    """(B, F) true ego displacement x^{t+k} − x^t for k = 1..F [m]."""
+    history_accel: torch.Tensor
+    """(B, H) true ego accelerations at the history rows a^{t−H+1}..a^t [m/s²] (Latent-MLP's targets)."""
+
+
+class WindowData:
+    """A dataset's windows ready to be gathered into batches."""
+
+    def __init__(self, dataset: Dataset, scaler: FeatureScaler | None = None):
+        """
+        :param dataset: the loaded dataset.
+        :param scaler: the feature standardisation (default: the dataset's own, fitted on its training split).
+        """
+        if dataset.tracks.ndim != 3 or dataset.tracks.shape[2] != len(TRACK_CHANNELS):
+            raise DatasetError(f'dataset tracks have shape {dataset.tracks.shape}, expected '
+                               f'(tracks, steps, {len(TRACK_CHANNELS)})')
+        if len(dataset.windows) == 0:
+            raise DatasetError('dataset has no windows')
+        self.dataset = dataset
+        self.scaler = scaler or FeatureScaler(dataset.scaler, dataset.sim_config.road.ramp_end)
+        self.history_steps = dataset.history_steps
+        self.future_steps = dataset.future_steps
+        tracks = torch.from_numpy(dataset.tracks).float()  # (tracks, steps, C)
+        last = int(dataset.windows[:, 1].max()) + self.future_steps
+        if int(dataset.windows[:, 1].min()) < self.history_steps - 1 or last >= tracks.shape[1]:
+            raise DatasetError('dataset windows reach outside their tracks')
+        self.tracks = observable(tracks)
+        self.positions = tracks[..., CH['ego_position']].contiguous()
+        self.accels = tracks[..., CH['ego_accel']].contiguous()
+        self.features = self.scaler.features(tracks).contiguous()  # (tracks, steps, 13)
+        assert self.features.shape[-1] == N_FEATURES
+        self.windows = torch.from_numpy(dataset.windows).long()
+        self.train_index = torch.from_numpy(dataset.split).nonzero().squeeze(1)
+        self.val_index = torch.from_numpy(~dataset.split).nonzero().squeeze(1)
+        self._history_offsets = torch.arange(-self.history_steps + 1, 1)
+        self._future_offsets = torch.arange(0, self.future_steps)
+
+    def batch(self, index: torch.Tensor) -> Batch:
+        """
+        Gather windows into a batch.
+
+        :param index: (B,) window indices into dataset.windows.
+        :return: the batch.
+        """
+        track, start = self.windows[index, 0], self.windows[index, 1]
+        track2 = track[:, None]
+        history_rows = start[:, None] + self._history_offsets  # (B, H)
+        future_rows = start[:, None] + self._future_offsets  # (B, F): t..t+F−1
+        positions = self.positions[track2, future_rows + 1]  # (B, F): x^{t+1}..x^{t+F}
+        return Batch(
+            history=self.features[track2, history_rows],
+            future=self.features[track2, future_rows + 1],
+            channels=self.tracks[track2, future_rows],
+            accel=self.accels[track2, future_rows],
+            displacement=positions - self.positions[track, start][:, None],
+            history_accel=self.accels[track2, history_rows],
+        )

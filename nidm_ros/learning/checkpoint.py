@@ -1,0 +1,173 @@
+"""
+Checkpoints: one file that carries everything needed to use a trained policy.
+
+A checkpoint is a dict of plain data and tensors, so it loads with `torch.load(weights_only=True)`
+(no pickled classes, no code runs on load): the format tag, the model name and configuration,
+the training configuration, the feature spec (names and units), the raw channel names, the
+dataset's scaler, seed and metadata, the simulator configuration, the training metrics and the
+state_dict. `load_checkpoint(path)` rebuilds the policy from the path alone; any file that is
+missing, corrupt, of another format or of another feature spec raises CheckpointError.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from pickle import UnpicklingError
+from typing import Any
+
+import torch
+
+from nidm_ros import __version__
+from nidm_ros.data.dataset import Scaler
+from nidm_ros.data.features import FEATURES, TRACK_CHANNELS
+from nidm_ros.learning.policy import DriverPolicy
+from nidm_ros.learning.registry import MODELS, build_policy, config_from_dict, config_to_dict, model_classes
+from nidm_ros.sim.config import ConfigError, SimConfig
+
+CHECKPOINT_FORMAT = 'nidm_ros.checkpoint/1'
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file is missing, corrupt, or does not match this version of nidm_ros."""
+
+
+@dataclass(frozen=True)
+class CheckpointInfo:
+    """What a checkpoint says about its policy, besides the weights."""
+
+    path: Path
+    model_name: str
+    model_config: Any
+    """The model's configuration dataclass."""
+    train_config: dict[str, Any]
+    scaler: Scaler
+    """The dataset's standardisation statistics the policy was trained with."""
+    sim_config: SimConfig
+    """The world the training data came from (its dt and ramp end define the features)."""
+    dataset: dict[str, Any]
+    """Dataset seed, configuration, window counts and file name."""
+    metrics: dict[str, Any]
+    """Best validation loss, its epoch, final losses and training time."""
+    version: str
+
+    @property
+    def dt(self) -> float:
+        """Simulation step Δt [s]."""
+        return self.sim_config.road.dt
+
+    @property
+    def ramp_end(self) -> float:
+        """The ramp's end x [m]."""
+        return self.sim_config.road.ramp_end
+
+
+def _plain(value: Any) -> Any:
+    """Nested dataclasses, tuples and numbers as JSON-style plain data."""
+    if dataclasses.is_dataclass(value):
+        value = dataclasses.asdict(value)
+    return json.loads(json.dumps(value))
+
+
+def save_checkpoint(path: str | Path, policy: DriverPolicy, *, model_name: str, model_config: Any,
+                    train_config: Any, scaler: Scaler, sim_config: SimConfig, dataset: dict[str, Any],
+                    metrics: dict[str, Any]) -> Path:
+    """
+    Write a checkpoint atomically (a partly written file never replaces a good one).
+
+    :param path: output .pt file.
+    :param policy: the policy whose state_dict is saved.
+    :param model_name: its key in the model registry.
+    :param model_config: its configuration dataclass.
+    :param train_config: the training configuration dataclass.
+    :param scaler: the dataset's scaler.
+    :param sim_config: the dataset's simulator configuration.
+    :param dataset: dataset seed, configuration and metadata (plain data).
+    :param metrics: training metrics (plain data).
+    :return: the path written.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        'format': CHECKPOINT_FORMAT,
+        'version': __version__,
+        'model': model_name,
+        'model_config': config_to_dict(model_config),
+        'train_config': _plain(train_config),
+        'features': [list(f) for f in FEATURES],
+        'channels': list(TRACK_CHANNELS),
+        'scaler': _plain(scaler),
+        'sim_config': _plain(sim_config.to_dict()),
+        'dataset': _plain(dataset),
+        'metrics': _plain(metrics),
+        'state_dict': {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()},
+    }
+    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix='.tmp')
+    os.close(handle)
+    try:
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return path
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """
+    Read and validate a checkpoint's contents without building the policy.
+
+    :raise CheckpointError: if the file is missing, unreadable, or not a checkpoint of this format.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f'{path}: no such checkpoint file')
+    try:
+        payload = torch.load(path, map_location='cpu', weights_only=True)
+    except (UnpicklingError, RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile, KeyError) as error:
+        raise CheckpointError(f'{path}: not a readable checkpoint ({type(error).__name__}: '
+                              f'{str(error).splitlines()[0] if str(error) else "no detail"})') from None
+    if not isinstance(payload, dict) or payload.get('format') != CHECKPOINT_FORMAT:
+        found = payload.get('format') if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(f'{path}: checkpoint format {found!r}, expected {CHECKPOINT_FORMAT!r}')
+    missing = [k for k in ('model', 'model_config', 'train_config', 'features', 'channels', 'scaler',
+                           'sim_config', 'dataset', 'metrics', 'state_dict') if k not in payload]
+    if missing:
+        raise CheckpointError(f'{path}: checkpoint lacks {", ".join(missing)}')
+    if payload['features'] != [list(f) for f in FEATURES] or payload['channels'] != list(TRACK_CHANNELS):
+        raise CheckpointError(f'{path}: trained on other features or channels than this version of nidm_ros '
+                              'uses; retrain it')
+    if payload['model'] not in MODELS:
+        raise CheckpointError(f'{path}: unknown model {payload["model"]!r}; known: {", ".join(MODELS)}')
+    return payload
+
+
+def load_checkpoint(path: str | Path) -> tuple[DriverPolicy, CheckpointInfo]:
+    """
+    Rebuild a trained policy from its checkpoint file alone.
+
+    :param path: a file written by save_checkpoint (e.g. models/nidm.pt).
+    :return: the policy in eval mode on the CPU, and the checkpoint's information.
+    :raise CheckpointError: for a missing, corrupt or mismatched file.
+    """
+    payload = read_checkpoint(path)
+    name = payload['model']
+    try:
+        model_config = config_from_dict(model_classes(name)[1], payload['model_config'])
+        scaler = Scaler(**payload['scaler'])
+        sim_config = SimConfig.from_dict(payload['sim_config'])
+        policy = build_policy(name, model_config, scaler)
+        policy.load_state_dict(payload['state_dict'], strict=True)
+    except (ValueError, TypeError, KeyError, RuntimeError, ConfigError) as error:
+        raise CheckpointError(f'{path}: checkpoint does not match the {name!r} model of this version '
+                              f'({str(error).splitlines()[0]})') from None
+    policy.eval()
+    info = CheckpointInfo(path=Path(path), model_name=name, model_config=model_config,
+                          train_config=payload['train_config'], scaler=scaler, sim_config=sim_config,
+                          dataset=payload['dataset'], metrics=payload['metrics'], version=payload['version'])
+    return policy, info

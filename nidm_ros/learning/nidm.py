@@ -1,0 +1,285 @@
+"""
+The Neural Intelligent Driver Model (NIDM): a conditional VAE whose decoder is the IDM.
+
+Top to bottom: the configuration, the blocks, the shared latent-rollout policy (also the base of
+the CVAE baseline) and NIDM itself.
+
+  history (B, H, 13) ─LSTM─> h_x ─> prior P(Z|h_x) ─┐ (test time)
+  future  (B, F, 13) ─BiLSTM─> h_y ─> posterior Q(Z|h_x, h_y) ─┘ (training)  ─> Z (6)
+  Z ─> θ_IDM = (v_des, T_des, d_min, a_max, b_max), bounded by eq. 5, once per rollout
+  every step: (Z, h_x, current features) ─> softmax ─> (w_l, w_m), merger logit masked when
+      there is no merger (or it is behind the ego), so then (w_l, w_m) = (1, 0) exactly
+  â = w_l·IDM(leader) + w_m·IDM(merger), gaps and speeds from the raw channels
+
+Sizes follow the authors' code (128-unit belief and projection layers, 6 latent dimensions,
+LeakyReLU slope 0.3) except the recurrent and per-step parts, which are smaller so that training
+fits a 2-core CPU (the LSTMs dominate its cost): a 64-unit history LSTM (authors: 128), a
+32-unit BiLSTM future encoder (authors: 128) and 64 hidden units in the attention network
+(authors: 128). The first
+attention layer is split into a part that depends only on (Z, h_x), computed once in `begin`,
+and a part on the current features; the sum is the same linear map of the concatenation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import torch
+from torch import nn
+
+from nidm_ros.data.dataset import Scaler
+from nidm_ros.data.features import CH, N_FEATURES
+from nidm_ros.learning.batches import Batch
+from nidm_ros.learning.idm_layer import ACCEL_CLIP, ParameterBounds, bounded_parameters, idm_acceleration, parameter_bounds
+from nidm_ros.learning.objective import LossContext, gaussian_kl, rollout, rollout_losses
+from nidm_ros.learning.policy import Action, DriverPolicy
+from nidm_ros.learning.scene import repeat_rows
+
+LOG_STD_RANGE = (-7.0, 2.0)
+"""Latent log standard deviations are clamped to this range (numerical safety only)."""
+
+
+# ----------------------------------------------------------------------------------------------
+# configuration
+
+@dataclass(frozen=True)
+class NIDMConfig:
+    """Sizes and constants of NIDM; every default in one place."""
+
+    history_hidden: int = 64
+    """Units of the history LSTM, the size of h_x."""
+    future_hidden: int = 32
+    """Units of each direction of the future BiLSTM (h_y has twice this)."""
+    belief_hidden: int = 128
+    """Hidden units of the prior and posterior networks."""
+    latent_dim: int = 6
+    """Dimensions of Z."""
+    projection_hidden: int = 128
+    """Units of the projections of Z into the IDM and attention branches."""
+    attention_hidden: int = 64
+    """Hidden units of the per-step attention network."""
+    leaky_slope: float = 0.3
+    """Negative slope of the LeakyReLU activations (the authors' Keras default)."""
+    kl_weight: float = 0.02
+    """β of the loss L_a + L_x + β·KL."""
+    parameter_bounds: ParameterBounds = parameter_bounds()
+    """(λ_agg, λ_tim) of each IDM parameter, from the simulator's DriverConfig."""
+    accel_clip: float = ACCEL_CLIP
+    """The IDM layer's symmetric output clip [m/s²]."""
+    mask_merger_behind: bool = True
+    """Also mask the merger when its centre is not ahead of the ego's (it cannot be followed)."""
+
+
+# ----------------------------------------------------------------------------------------------
+# blocks
+
+class Gaussian(NamedTuple):
+    """A batch of diagonal Gaussians."""
+
+    mean: torch.Tensor
+    """(B, D)"""
+    log_std: torch.Tensor
+    """(B, D)"""
+
+    def sample(self, samples: int = 1) -> torch.Tensor:
+        """(B, D) -> (B·samples, D) reparameterised draws, sample-major."""
+        mean, log_std = repeat_rows(self.mean, samples), repeat_rows(self.log_std, samples)
+        return mean + torch.exp(log_std) * torch.randn_like(mean)
+
+
+class HistoryEncoder(nn.Module):
+    """LSTM over the history; h_x is its last hidden state."""
+
+    def __init__(self, features: int, hidden: int, layers: int = 1):
+        super().__init__()
+        self.lstm = nn.LSTM(features, hidden, num_layers=layers, batch_first=True)
+
+    def forward(self, history: torch.Tensor) -> torch.Tensor:
+        """(B, H, features) -> (B, hidden)."""
+        _, (h, _) = self.lstm(history)
+        return h[-1]
+
+
+class FutureEncoder(nn.Module):
+    """Bidirectional LSTM over the true future; h_y joins both directions' last states."""
+
+    def __init__(self, features: int, hidden: int):
+        super().__init__()
+        self.lstm = nn.LSTM(features, hidden, batch_first=True, bidirectional=True)
+
+    def forward(self, future: torch.Tensor) -> torch.Tensor:
+        """(B, F, features) -> (B, 2·hidden)."""
+        _, (h, _) = self.lstm(future)
+        return torch.cat([h[0], h[1]], dim=-1)
+
+
+class BeliefNetwork(nn.Module):
+    """An MLP from a representation to a diagonal Gaussian over Z."""
+
+    def __init__(self, inputs: int, hidden: int, latent_dim: int, slope: float):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(inputs, hidden), nn.LeakyReLU(slope), nn.Linear(hidden, 2 * latent_dim))
+
+    def forward(self, x: torch.Tensor) -> Gaussian:
+        mean, log_std = self.net(x).chunk(2, dim=-1)  # (B, D) each
+        return Gaussian(mean, torch.clamp(log_std, *LOG_STD_RANGE))
+
+
+class LatentEncoder(nn.Module):
+    """h_x, the prior P(Z|h_x) and, given the future, the posterior Q(Z|h_x, h_y)."""
+
+    def __init__(self, history_hidden: int, future_hidden: int, belief_hidden: int, latent_dim: int,
+                 slope: float, features: int = N_FEATURES):
+        super().__init__()
+        self.history = HistoryEncoder(features, history_hidden)
+        self.future = FutureEncoder(features, future_hidden)
+        self.prior = BeliefNetwork(history_hidden, belief_hidden, latent_dim, slope)
+        self.posterior = BeliefNetwork(history_hidden + 2 * future_hidden, belief_hidden, latent_dim, slope)
+
+    def forward(self, history: torch.Tensor,
+                future: torch.Tensor | None = None) -> tuple[torch.Tensor, Gaussian, Gaussian | None]:
+        """
+        :param history: (B, H, 13) standardised.
+        :param future: (B, F, 13) standardised true future, or None.
+        :return: h_x (B, history_hidden), the prior, and the posterior (None without a future).
+        """
+        h_x = self.history(history)
+        prior = self.prior(h_x)
+        if future is None:
+            return h_x, prior, None
+        return h_x, prior, self.posterior(torch.cat([h_x, self.future(future)], dim=-1))
+
+
+class StepNetwork(nn.Module):
+    """
+    A per-step MLP on (projection of Z, h_x, current features), with the (Z, h_x) part of its
+    first layer computed once per rollout by `context`.
+    """
+
+    def __init__(self, latent_dim: int, history_hidden: int, projection_hidden: int, hidden: int,
+                 outputs: int, slope: float, features: int = N_FEATURES):
+        super().__init__()
+        self.projection = nn.Sequential(nn.Linear(latent_dim, projection_hidden), nn.LeakyReLU(slope))
+        self.from_context = nn.Linear(projection_hidden + history_hidden, hidden)
+        self.from_features = nn.Linear(features, hidden, bias=False)
+        self.hidden = nn.Linear(hidden, hidden)
+        self.out = nn.Linear(hidden, outputs)
+        self.activation = nn.LeakyReLU(slope)
+
+    def context(self, latent: torch.Tensor, h_x: torch.Tensor) -> torch.Tensor:
+        """(N, latent_dim), (N, history_hidden) -> (N, hidden) the first layer's constant part."""
+        return self.from_context(torch.cat([self.projection(latent), h_x], dim=-1))
+
+    def forward(self, context: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """(N, hidden), (N, 13) -> (N, outputs)."""
+        h = self.activation(context + self.from_features(features))
+        return self.out(self.activation(self.hidden(h)))
+
+
+class IDMDecoder(nn.Module):
+    """Z -> θ_IDM, each parameter bounded onto its range by the generalised logistic (eq. 5)."""
+
+    def __init__(self, latent_dim: int, hidden: int, bounds: ParameterBounds, slope: float):
+        super().__init__()
+        self.bounds = tuple(tuple(b) for b in bounds)
+        self.net = nn.Sequential(nn.Linear(latent_dim, hidden), nn.LeakyReLU(slope), nn.Linear(hidden, len(bounds)))
+
+    def forward(self, latent: torch.Tensor) -> torch.Tensor:
+        """(N, latent_dim) -> (N, 5) θ_IDM in IDM_PARAMETERS order."""
+        return bounded_parameters(self.net(latent), self.bounds)
+
+
+# ----------------------------------------------------------------------------------------------
+# the latent rollout policy: encoders, prior and posterior, the closed-loop training loss
+
+class LatentRolloutPolicy(DriverPolicy):
+    """Base of NIDM and the CVAE: Z from the prior (or the posterior in training), one rollout per Z."""
+
+    def __init__(self, config: Any, scaler: Scaler):
+        super().__init__()
+        self.config = config
+        self.encoder = LatentEncoder(config.history_hidden, config.future_hidden, config.belief_hidden,
+                                     config.latent_dim, config.leaky_slope)
+        self.register_buffer('accel_mean', torch.tensor(float(scaler.accel_mean)))
+        self.register_buffer('accel_std', torch.tensor(float(scaler.accel_std)))
+
+    def start(self, h_x: torch.Tensor, latent: torch.Tensor) -> Any:
+        """Build the rollout state of N rows from h_x (N, history_hidden) and Z (N, latent_dim)."""
+        raise NotImplementedError
+
+    def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None) -> Any:
+        h_x, prior, posterior = self.encoder(history, future)
+        belief = prior if posterior is None else posterior
+        return self.start(repeat_rows(h_x, samples), belief.sample(samples))
+
+    def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
+        """Closed-loop rollout loss L_a + L_x + β·KL on one posterior (or prior) sample per window."""
+        h_x, prior, posterior = self.encoder(batch.history, batch.future)
+        latent = (prior if context.from_prior else posterior).sample(1)
+        result, _ = rollout(self, self.start(h_x, latent), batch.channels, context.features, context.dt)
+        terms = rollout_losses(self, result, batch, context)
+        kl = gaussian_kl(posterior.mean, posterior.log_std, prior.mean, prior.log_std).mean()
+        total = terms['accel'] + terms['displacement'] + self.config.kl_weight * context.kl_scale * kl
+        return {'loss': total, **terms, 'kl': kl}
+
+    def latent(self, state: Any) -> torch.Tensor:
+        return state.latent
+
+
+# ----------------------------------------------------------------------------------------------
+# NIDM
+
+class NIDMState(NamedTuple):
+    """What a NIDM rollout carries from step to step (nothing changes after `begin`)."""
+
+    latent: torch.Tensor
+    """(N, latent_dim) Z."""
+    parameters: torch.Tensor
+    """(N, 5) θ_IDM."""
+    attention_context: torch.Tensor
+    """(N, attention_hidden) the attention network's per-rollout first-layer term."""
+
+
+class NIDM(LatentRolloutPolicy):
+    """The Neural Intelligent Driver Model."""
+
+    model_name = 'nidm'
+
+    def __init__(self, config: NIDMConfig, scaler: Scaler):
+        super().__init__(config, scaler)
+        self.idm = IDMDecoder(config.latent_dim, config.projection_hidden, config.parameter_bounds,
+                              config.leaky_slope)
+        self.attention = StepNetwork(config.latent_dim, config.history_hidden, config.projection_hidden,
+                                     config.attention_hidden, 2, config.leaky_slope)
+
+    def start(self, h_x: torch.Tensor, latent: torch.Tensor) -> NIDMState:
+        return NIDMState(latent=latent, parameters=self.idm(latent),
+                         attention_context=self.attention.context(latent, h_x))
+
+    def act(self, state: NIDMState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, NIDMState]:
+        c = channels
+        ego_x, ego_v, ego_half = c[:, CH['ego_position']], c[:, CH['ego_speed']], 0.5 * c[:, CH['ego_length']]
+        has_leader = c[:, CH['leader_exists']] > 0.5
+        has_merger = c[:, CH['merger_exists']] > 0.5
+        merger_x = c[:, CH['merger_position']]
+        gap = torch.stack([  # (N, 2) bumper-to-bumper gaps to (leader, merger); inf: free road
+            torch.where(has_leader, c[:, CH['leader_position']] - ego_x - ego_half - 0.5 * c[:, CH['leader_length']],
+                        torch.inf),
+            torch.where(has_merger, merger_x - ego_x - ego_half - 0.5 * c[:, CH['merger_length']], torch.inf),
+        ], -1)
+        approach = torch.stack([  # (N, 2) Δv = v_e − v_target, 0 without a target
+            torch.where(has_leader, ego_v - c[:, CH['leader_speed']], 0.0),
+            torch.where(has_merger, ego_v - c[:, CH['merger_speed']], 0.0),
+        ], -1)
+        theta = state.parameters[:, :, None]  # (N, 5, 1), broadcast over the two targets
+        accel = idm_acceleration(ego_v[:, None], gap, approach, theta[:, 0], theta[:, 1], theta[:, 2],
+                                 theta[:, 3], theta[:, 4], self.config.accel_clip)  # (N, 2)
+        followable = has_merger & (merger_x > ego_x) if self.config.mask_merger_behind else has_merger
+        logits = self.attention(state.attention_context, features)  # (N, 2)
+        logits = torch.stack([logits[:, 0], logits[:, 1].masked_fill(~followable, -torch.inf)], -1)
+        attention = torch.softmax(logits, dim=-1)  # (N, 2), exactly (1, 0) where masked
+        return Action(accel=(attention * accel).sum(-1), attention=attention), state
+
+    def idm_parameters(self, state: NIDMState) -> torch.Tensor:
+        return state.parameters

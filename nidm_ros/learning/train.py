@@ -1,0 +1,399 @@
+"""
+Train NIDM or a baseline on a dataset and save its best checkpoint and loss curves.
+
+NIDM and the CVAE learn from closed-loop rollouts over the 5 s future (the ego rolled out from
+its own actions, the other vehicles teacher-forced from the data): L_a + L_x + β·KL with a
+linear KL warm-up. MLP, LSTM and Latent-MLP learn one-step action likelihoods. Validation runs
+after every epoch; the checkpoint with the lowest validation loss is kept. Next to the
+checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv (per step) and <name>_loss.png.
+
+Runs on more processes with torchrun (gloo; one node, loopback only by default):
+  MASTER_ADDR=127.0.0.1 GLOO_SOCKET_IFNAME=lo torchrun --nproc-per-node 2 -m nidm_ros.cli train ...
+--batch-size is the global batch, split over the processes.
+
+Examples:
+  nidm train --model nidm --dataset data/dataset.npz --out models/nidm.pt --epochs 8 --seed 2021
+  nidm train --model mlp --epochs 5 --set hidden=64
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+
+from nidm_ros.data.dataset import Dataset, DatasetError
+from nidm_ros.learning.batches import WindowData
+from nidm_ros.learning.checkpoint import save_checkpoint
+from nidm_ros.learning.nidm import LatentRolloutPolicy
+from nidm_ros.learning.objective import LossContext, Objective
+from nidm_ros.learning.registry import MODELS, ConfigValueError, build_policy, config_from_dict, config_to_dict, \
+    default_config, model_classes
+
+DEFAULT_DATASET = Path('data/dataset.npz')
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How a model is trained; every default in one place (the CLI flags are these fields)."""
+
+    epochs: int = 8
+    """Passes over the training windows."""
+    batch_size: int = 512
+    """Windows per optimiser step, over all processes together."""
+    learning_rate: float = 1e-3
+    """Adam's initial learning rate."""
+    final_lr_fraction: float = 0.1
+    """The learning rate decays along a cosine to this fraction of the initial one by the last step."""
+    kl_warmup_steps: int = 200
+    """Steps over which the KL weight rises linearly from 0 to the model's β."""
+    huber_delta: float = 1.0
+    """δ of the Huber losses, in standard deviations."""
+    grad_clip: float = 5.0
+    """Gradients are clipped to this global norm (0 disables)."""
+    seed: int = 2021
+    """Seed of the initial weights, the shuffling and the latent draws."""
+    threads: int = 1
+    """torch threads per process; 1 is fastest on a few shared cores (OpenMP barriers stall under load)."""
+    val_batch_size: int = 2048
+    """Windows per validation batch."""
+    prior_val_windows: int = 8192
+    """Validation windows also rolled out with Z from the prior (the test-time behaviour); 0 disables."""
+    max_steps: int = 0
+    """Stop after this many optimiser steps in all (0: no limit); for tests and benchmarks."""
+
+    def validate(self) -> 'TrainConfig':
+        if self.epochs < 1 or self.batch_size < 1 or self.val_batch_size < 1:
+            raise ConfigValueError('train: epochs, batch_size and val_batch_size must be positive')
+        if not self.learning_rate > 0 or not 0 < self.final_lr_fraction <= 1:
+            raise ConfigValueError('train: need learning_rate > 0 and 0 < final_lr_fraction <= 1')
+        if self.threads < 1 or self.kl_warmup_steps < 0 or self.max_steps < 0 or self.prior_val_windows < 0:
+            raise ConfigValueError('train: threads must be >= 1; kl_warmup_steps, max_steps, prior_val_windows >= 0')
+        return self
+
+
+@dataclass
+class TrainResult:
+    """What a training run produced."""
+
+    checkpoint: Path
+    best_val_loss: float
+    best_epoch: int
+    epochs: list[dict[str, float]]
+    """Per epoch: train and validation metrics, seconds."""
+    seconds: float
+    steps: int
+
+
+# ----------------------------------------------------------------------------------------------
+# distributed helpers
+
+def _distributed() -> tuple[int, int]:
+    """(rank, world size), initialising gloo when launched by torchrun."""
+    world = int(os.environ.get('WORLD_SIZE', '1'))
+    if world <= 1:
+        return 0, 1
+    if not dist.is_initialized():
+        if os.environ.get('MASTER_ADDR', '127.0.0.1') in ('127.0.0.1', 'localhost', '::1'):
+            os.environ.setdefault('GLOO_SOCKET_IFNAME', 'lo')  # keep gloo's sockets on loopback
+        dist.init_process_group('gloo')
+    return dist.get_rank(), dist.get_world_size()
+
+
+def _reduce_sums(sums: dict[str, float], world: int) -> dict[str, float]:
+    if world <= 1:
+        return sums
+    keys = sorted(sums)
+    values = torch.tensor([sums[k] for k in keys], dtype=torch.float64)
+    dist.all_reduce(values)
+    return dict(zip(keys, values.tolist()))
+
+
+# ----------------------------------------------------------------------------------------------
+# validation
+
+@torch.no_grad()
+def evaluate(objective: Objective, data: WindowData, index: torch.Tensor, context: LossContext,
+             batch_size: int, rank: int, world: int) -> dict[str, float]:
+    """
+    Mean of every loss term over the given windows (sharded over processes).
+
+    :return: term -> mean over windows.
+    """
+    shard = index[rank::world]
+    sums: dict[str, float] = {'windows': 0.0}
+    for start in range(0, len(shard), batch_size):
+        chunk = shard[start:start + batch_size]
+        terms = objective(data.batch(chunk), context)
+        for key, value in terms.items():
+            sums[key] = sums.get(key, 0.0) + float(value) * len(chunk)
+        sums['windows'] += len(chunk)
+    sums = _reduce_sums(sums, world)
+    count = max(sums.pop('windows'), 1.0)
+    return {k: v / count for k, v in sums.items()}
+
+
+# ----------------------------------------------------------------------------------------------
+# the training loop
+
+def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfig = TrainConfig(),
+          model_config: Any = None, progress: bool = True, dataset_path: str | Path | None = None) -> TrainResult:
+    """
+    Train a model and keep its best checkpoint.
+
+    :param model_name: a key of MODELS.
+    :param data: the dataset's windows.
+    :param out: checkpoint path; the loss curves go next to it.
+    :param config: the training configuration.
+    :param model_config: the model configuration (default: the model's defaults for this dataset).
+    :param progress: show a progress bar (on the first process).
+    :param dataset_path: recorded in the checkpoint.
+    :return: what was trained, with the per-epoch metrics.
+    """
+    config.validate()
+    rank, world = _distributed()
+    torch.set_num_threads(config.threads)
+    dataset = data.dataset
+    sim = dataset.sim_config
+    model_config = model_config if model_config is not None else default_config(model_name, sim)
+    out = Path(out)
+    if len(data.train_index) < world or len(data.val_index) == 0:
+        raise DatasetError('dataset: need training and validation windows (use more episodes)')
+
+    torch.manual_seed(config.seed)
+    policy = build_policy(model_name, model_config, dataset.scaler)
+    objective = Objective(policy)
+    model = DistributedDataParallel(objective) if world > 1 else objective
+    torch.manual_seed(config.seed + 1 + rank)  # latent draws differ between processes
+    optimiser = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
+    context = LossContext.create(dataset.scaler, sim.road.ramp_end, sim.road.dt, huber_delta=config.huber_delta)
+    local_batch = max(1, config.batch_size // world)
+    n_train = len(data.train_index)
+    steps_per_epoch = max(1, n_train // (local_batch * world)) if world > 1 else math.ceil(n_train / local_batch)
+    total_steps = steps_per_epoch * config.epochs
+    if config.max_steps:
+        total_steps = min(total_steps, config.max_steps)
+    prior_index = data.val_index[:config.prior_val_windows]
+
+    stem = out.with_suffix('')
+    paths = {'epochs': Path(f'{stem}_loss.csv'), 'steps': Path(f'{stem}_steps.csv'), 'plot': Path(f'{stem}_loss.png')}
+    dataset_meta = {'path': str(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
+                    'config': dataclasses.asdict(dataset.config), 'meta': dataset.meta,
+                    'train_windows': int(n_train), 'val_windows': int(len(data.val_index))}
+    bar = None
+    if progress and rank == 0:
+        from tqdm import tqdm
+        bar = tqdm(total=total_steps, desc=f'train {model_name}', unit='step', dynamic_ncols=True,
+                   mininterval=0.5 if sys.stderr.isatty() else 30.0)
+    step_rows: list[dict[str, float]] = []
+    epoch_rows: list[dict[str, float]] = []
+    best, best_epoch, step = math.inf, 0, 0
+    started = time.perf_counter()
+    for epoch in range(1, config.epochs + 1):
+        epoch_started = time.perf_counter()
+        objective.train()
+        order = torch.randperm(n_train, generator=torch.Generator().manual_seed(config.seed * 1000 + epoch))
+        order = order[rank::world]
+        sums: dict[str, float] = {}
+        seen = 0
+        for i in range(steps_per_epoch):
+            if config.max_steps and step >= config.max_steps:
+                break
+            chunk = data.train_index[order[i * local_batch:(i + 1) * local_batch]]
+            if len(chunk) == 0:
+                break
+            context.kl_scale = min(1.0, (step + 1) / config.kl_warmup_steps) if config.kl_warmup_steps else 1.0
+            for group in optimiser.param_groups:
+                group['lr'] = _learning_rate(config, step, total_steps)
+            terms = model(data.batch(chunk), context)
+            optimiser.zero_grad(set_to_none=True)
+            terms['loss'].backward()
+            if config.grad_clip:
+                torch.nn.utils.clip_grad_norm_(policy.parameters(), config.grad_clip)
+            optimiser.step()
+            step += 1
+            values = {k: float(v.detach()) for k, v in terms.items()}
+            for key, value in values.items():
+                sums[key] = sums.get(key, 0.0) + value * len(chunk)
+            seen += len(chunk)
+            step_rows.append({'step': step, 'epoch': epoch, 'lr': optimiser.param_groups[0]['lr'], **values})
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(epoch=epoch, loss=f'{values["loss"]:.4f}', refresh=False)
+        totals = _reduce_sums(dict(sums, windows=float(seen)), world)
+        windows = max(totals.pop('windows'), 1.0)
+        train_metrics = {k: v / windows for k, v in totals.items()}
+        # validation: full β, with its own seeded latent draws so that it does not disturb training
+        objective.eval()
+        context.kl_scale = 1.0
+        with torch.random.fork_rng():
+            torch.manual_seed(config.seed + 7919 + rank)
+            val = evaluate(objective, data, data.val_index, context, config.val_batch_size, rank, world)
+            prior = {}
+            if len(prior_index) and isinstance(policy, LatentRolloutPolicy):
+                context.from_prior = True
+                prior = evaluate(objective, data, prior_index, context, config.val_batch_size, rank, world)
+                context.from_prior = False
+        row = {'epoch': epoch, 'step': step, 'seconds': round(time.perf_counter() - epoch_started, 2),
+               **{f'train_{k}': v for k, v in train_metrics.items()}, **{f'val_{k}': v for k, v in val.items()},
+               **{f'val_prior_{k}': v for k, v in prior.items() if k != 'kl'}}
+        epoch_rows.append(row)
+        improved = val['loss'] < best
+        if improved:
+            best, best_epoch = val['loss'], epoch
+        if rank == 0:
+            message = (f'epoch {epoch}/{config.epochs}: train {train_metrics.get("loss", math.nan):.4f}  '
+                       f'val {val["loss"]:.4f}' + (f'  val(prior) {prior["loss"]:.4f}' if prior else '')
+                       + f'  {row["seconds"]:.0f} s' + ('  * best' if improved else ''))
+            (bar.write if bar is not None else print)(message)
+            if improved:
+                metrics = {'best_val_loss': best, 'best_epoch': best_epoch, 'epoch': row,
+                           'train_seconds': round(time.perf_counter() - started, 1), 'steps': step,
+                           'processes': world}
+                save_checkpoint(out, policy, model_name=model_name, model_config=model_config, train_config=config,
+                                scaler=dataset.scaler, sim_config=sim, dataset=dataset_meta, metrics=metrics)
+            _write_csv(paths['epochs'], epoch_rows)
+            _write_csv(paths['steps'], step_rows)
+        if config.max_steps and step >= config.max_steps:
+            break
+    seconds = time.perf_counter() - started
+    if bar is not None:
+        bar.close()
+    if rank == 0:
+        _plot(paths['plot'], model_name, step_rows, epoch_rows)
+        _record_final(out, epoch_rows, seconds)
+    if world > 1:
+        dist.barrier()
+    return TrainResult(checkpoint=out, best_val_loss=best, best_epoch=best_epoch, epochs=epoch_rows,
+                       seconds=seconds, steps=step)
+
+
+def _learning_rate(config: TrainConfig, step: int, total_steps: int) -> float:
+    """Cosine decay from learning_rate to final_lr_fraction·learning_rate over the run."""
+    progress = min(1.0, step / max(total_steps - 1, 1))
+    fraction = config.final_lr_fraction + (1.0 - config.final_lr_fraction) * 0.5 * (1.0 + math.cos(math.pi * progress))
+    return config.learning_rate * fraction
+
+
+def _record_final(out: Path, epoch_rows: list[dict[str, float]], seconds: float) -> None:
+    """Add the final epoch's losses and the total time to the kept checkpoint's metrics."""
+    if not out.is_file():
+        return
+    payload = torch.load(out, map_location='cpu', weights_only=True)
+    payload['metrics'].update(final_epoch=json.loads(json.dumps(epoch_rows[-1])), total_seconds=round(seconds, 1),
+                              epochs_run=len(epoch_rows))
+    handle = out.with_suffix('.pt.tmp')
+    torch.save(payload, handle)
+    os.replace(handle, out)
+
+
+def _write_csv(path: Path, rows: list[dict[str, float]]) -> None:
+    if not rows:
+        return
+    keys = list(dict.fromkeys(k for row in rows for k in row))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, 'w', newline='') as handle:
+        writer = csv.DictWriter(handle, fieldnames=keys)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: (f'{v:.6g}' if isinstance(v, float) else v) for k, v in row.items()})
+
+
+def _plot(path: Path, model_name: str, step_rows: list[dict[str, float]], epoch_rows: list[dict[str, float]]) -> None:
+    """Loss curves: every term per training step (smoothed) and per validation epoch."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    if not step_rows:
+        return
+    terms = [k for k in step_rows[0] if k not in ('step', 'epoch', 'lr')]
+    fig, axes = plt.subplots(1, len(terms), figsize=(4.2 * len(terms), 3.4), squeeze=False)
+    steps = np.array([r['step'] for r in step_rows])
+    val_steps = np.array([r['step'] for r in epoch_rows])
+    window = max(1, min(20, len(step_rows) // 10))
+    for ax, term in zip(axes[0], terms):
+        values = np.array([r[term] for r in step_rows])
+        smooth = np.convolve(values, np.ones(window) / window, mode='valid')
+        ax.plot(steps[window - 1:], smooth, color='tab:red', label='train')
+        if f'val_{term}' in epoch_rows[0]:
+            ax.plot(val_steps, [r[f'val_{term}'] for r in epoch_rows], 'o-', color='tab:blue', label='validation')
+        if f'val_prior_{term}' in epoch_rows[0]:
+            ax.plot(val_steps, [r[f'val_prior_{term}'] for r in epoch_rows], 's--', color='tab:green',
+                    label='validation, Z from prior')
+        ax.set_title(term)
+        ax.set_xlabel('step')
+        if term != 'nll':
+            ax.set_yscale('log')
+        ax.grid(alpha=0.3)
+    axes[0][0].legend()
+    fig.suptitle(f'{model_name} training')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------
+# command line
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument('--model', required=True, choices=sorted(MODELS), help='which model to train')
+    parser.add_argument('--dataset', type=Path, default=DEFAULT_DATASET, help=f'dataset file (default {DEFAULT_DATASET})')
+    parser.add_argument('--out', type=Path, default=None, help='checkpoint file (default models/<model>.pt)')
+    defaults = TrainConfig()
+    for f in dataclasses.fields(TrainConfig):
+        value = getattr(defaults, f.name)
+        parser.add_argument('--' + f.name.replace('_', '-'), type=type(value), default=value,
+                            help=f'(default {value})')
+    parser.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
+                        help='override a model configuration field, e.g. --set latent_dim=3 (repeatable)')
+    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+
+def run(args: argparse.Namespace) -> int:
+    from nidm_ros.cli import CommandError
+
+    config = TrainConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)})
+    try:
+        config.validate()
+    except ConfigValueError as error:
+        raise CommandError(str(error)) from None
+    dataset = Dataset.load(args.dataset)
+    data = WindowData(dataset)
+    model_config = default_config(args.model, dataset.sim_config)
+    if args.overrides:
+        values = config_to_dict(model_config)
+        for text in args.overrides:
+            key, sep, raw = text.partition('=')
+            if not sep:
+                raise CommandError(f'--set {text!r}: expected KEY=VALUE')
+            try:
+                values[key.strip()] = json.loads(raw)
+            except json.JSONDecodeError:
+                values[key.strip()] = raw
+        try:
+            model_config = config_from_dict(model_classes(args.model)[1], values)
+        except ConfigValueError as error:
+            raise CommandError(str(error)) from None
+    out = args.out or Path('models') / f'{args.model}.pt'
+    result = train(args.model, data, out, config, model_config, progress=not args.no_progress,
+                   dataset_path=args.dataset)
+    if int(os.environ.get('RANK', '0')) == 0:
+        print(f'{args.model}: best validation loss {result.best_val_loss:.4f} at epoch {result.best_epoch}, '
+              f'{result.steps} steps in {result.seconds / 60:.1f} min -> {result.checkpoint}')
+    if dist.is_initialized():
+        dist.destroy_process_group()
+    return 0
