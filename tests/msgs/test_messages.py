@@ -1,0 +1,103 @@
+"""The nidm_msgs interface package: built into the venv, fields as documented, CDR round trip."""
+
+import re
+from pathlib import Path
+
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+import nidm_msgs.msg as msgs
+
+MSG_DIR = Path(__file__).resolve().parents[2] / 'msg_defs' / 'msg'
+FIELD = re.compile(r'^\s*([A-Za-z0-9_/]+(?:\[[^\]]*\])?)\s+([a-z][a-z0-9_]*)\s*(?:#\s*(.*))?$')
+
+EXPECTED_FIELDS = {
+    'VehicleState': {'id': 'int32', 'lane': 'uint8', 'position': 'double', 'lateral': 'double',
+                     'speed': 'double', 'accel': 'double', 'length': 'float', 'merge_state': 'uint8'},
+    'TrafficScene': {'header': 'std_msgs/Header', 'episode': 'uint32', 'step': 'uint32',
+                     'step_duration': 'double', 'vehicles': 'sequence<nidm_msgs/VehicleState>'},
+    'ParameterSummary': {'mean': 'float', 'std': 'float'},
+    'VehiclePrediction': {
+        'vehicle_id': 'int32', 'method': 'uint8', 'leader_id': 'int32', 'merger_id': 'int32',
+        'samples': 'uint32', 'steps': 'uint32', 'step_duration': 'double',
+        **{name: 'sequence<float>' for name in (
+            'position', 'speed', 'accel', 'lateral', 'attention_leader', 'attention_merger',
+            'desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')},
+        **{f'{name}_summary': 'nidm_msgs/ParameterSummary' for name in (
+            'desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')}},
+    'PredictionArray': {'header': 'std_msgs/Header', 'scene_stamp': 'builtin_interfaces/Time',
+                        'episode': 'uint32', 'step': 'uint32', 'model_name': 'string',
+                        'model_version': 'string', 'compute_time': 'double',
+                        'predictions': 'sequence<nidm_msgs/VehiclePrediction>'},
+    'DriverTruth': {'vehicle_id': 'int32', 'aggressiveness': 'float',
+                    **{name: 'float' for name in ('desired_speed', 'time_headway', 'min_gap', 'max_accel',
+                                                  'max_decel', 'politeness', 'safe_braking', 'accel_threshold')},
+                    'leader_id': 'int32', 'merger_id': 'int32', 'attention_leader': 'float',
+                    'attention_merger': 'float'},
+    'GroundTruth': {'header': 'std_msgs/Header', 'episode': 'uint32', 'step': 'uint32',
+                    'drivers': 'sequence<nidm_msgs/DriverTruth>'},
+    'MergePlan': {'header': 'std_msgs/Header', 'vehicle_id': 'int32', 'time_from_start': 'sequence<double>',
+                  'position': 'sequence<double>', 'speed': 'sequence<double>', 'lateral': 'sequence<double>'},
+}
+
+
+@pytest.mark.parametrize('name', sorted(EXPECTED_FIELDS))
+def test_fields(name):
+    assert getattr(msgs, name).get_fields_and_field_types() == EXPECTED_FIELDS[name]
+
+
+def test_constants_match_the_simulator():
+    from nidm_ros.sim.config import MAIN_LANE, RAMP_LANE
+    from nidm_ros.sim.world import KEEP_LANE, MERGED, MERGING, NO_VEHICLE
+
+    state = msgs.VehicleState
+    assert (state.MAIN_LANE, state.RAMP_LANE) == (MAIN_LANE, RAMP_LANE)
+    assert (state.KEEP_LANE, state.MERGING, state.MERGED) == (KEEP_LANE, MERGING, MERGED)
+    assert msgs.VehiclePrediction.NO_VEHICLE == msgs.DriverTruth.NO_VEHICLE == NO_VEHICLE
+    prediction = msgs.VehiclePrediction
+    assert (prediction.METHOD_MODEL, prediction.METHOD_PLAN, prediction.METHOD_CONSTANT_SPEED,
+            prediction.METHOD_CONSTANT_ACCEL) == (0, 1, 2, 3)
+
+
+@pytest.mark.parametrize('path', sorted(MSG_DIR.glob('*.msg')), ids=lambda p: p.stem)
+def test_every_field_documents_its_unit(path):
+    """Each field line ends in a comment with its unit in brackets ([m], [m/s], [-] ...)."""
+    for line in path.read_text().splitlines():
+        if not line.strip() or line.lstrip().startswith('#') or '=' in line.split('#')[0]:
+            continue
+        match = FIELD.match(line)
+        assert match, f'{path.name}: cannot read {line!r}'
+        field_type, name, comment = match.groups()
+        if field_type.split('[')[0] in ('std_msgs/Header', 'builtin_interfaces/Time', 'VehicleState',
+                                        'VehiclePrediction', 'DriverTruth', 'string'):  # no unit of their own
+            assert comment, f'{path.name}: {name} has no comment'
+            continue
+        assert comment and re.search(r'\[[^\]]+\]', comment), f'{path.name}: {name} does not state its unit'
+
+
+def test_cdr_round_trip_of_a_full_prediction():
+    message = msgs.PredictionArray(model_name='nidm', model_version='1', episode=3, step=40, compute_time=0.01)
+    message.header.frame_id = 'map'
+    samples, steps = 20, 50
+    vehicle = msgs.VehiclePrediction(vehicle_id=4, samples=samples, steps=steps, step_duration=0.1,
+                                     leader_id=3, merger_id=msgs.VehiclePrediction.NO_VEHICLE)
+    vehicle.position = [0.5 * i for i in range(samples * steps)]
+    vehicle.attention_merger = [0.25] * (samples * steps)
+    vehicle.desired_speed = [30.0] * samples
+    vehicle.desired_speed_summary = msgs.ParameterSummary(mean=30.0, std=0.5)
+    message.predictions = [vehicle] * 6
+    data = serialize_message(message)
+    assert 6 * samples * steps * 4 * 2 < len(data) < 6 * samples * steps * 4 * 3
+    back = deserialize_message(data, msgs.PredictionArray)
+    assert back == message
+    assert back.predictions[5].position[samples * steps - 1] == 0.5 * (samples * steps - 1)
+
+
+def test_installed_share_files():
+    import sys
+    share = Path(sys.prefix) / 'share' / 'nidm_msgs'
+    assert (Path(sys.prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'nidm_msgs').is_file()
+    for path in MSG_DIR.glob('*.msg'):
+        assert (share / 'msg' / path.name).read_text() == path.read_text(), \
+            f'{path.name} changed since the last build: run bash scripts/setup.sh'
+        assert (share / 'msg' / f'{path.stem}.json').is_file()
