@@ -1,5 +1,5 @@
 # The predictions of every predicted vehicle of one TrafficScene (one message per scene).
-# Published by the predictor on /prediction/vehicles, QoS reliable, keep-last 1.
+# Published by the predictor on /nidm/predictions, QoS reliable, keep-last 1.
 # Like Autoware's PredictedObjects, the header keeps the input scene's stamp and frame, so a
 # consumer places step h of a prediction at header.stamp + (h + 1) * step_duration.
 

@@ -1,5 +1,5 @@
 # One snapshot of the ramp-merge traffic: what perception (here the simulator) sees.
-# Published by the simulator on /traffic/scene at every simulation step.
+# Published by the simulator on /nidm/scene at every simulation step.
 
 std_msgs/Header header   # stamp: simulation time of the snapshot; frame_id: the road frame (e.g. "map")
 uint32 episode           # episode index [-], starts at 0; a change marks an episode boundary

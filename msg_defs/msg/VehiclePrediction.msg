@@ -15,6 +15,8 @@ uint8 METHOD_MODEL=0            # sampled from the driver model (model_name of t
 uint8 METHOD_PLAN=1             # taken from the merging vehicle's MergePlan (all samples equal)
 uint8 METHOD_CONSTANT_SPEED=2   # extrapolated at constant speed (all samples equal)
 uint8 METHOD_CONSTANT_ACCEL=3   # extrapolated at constant acceleration, speed floored at 0
+uint8 METHOD_SIMULATOR=4        # extrapolated by the simulator's IDM/MOBIL driver with mid-range parameters,
+                                # reacting to the predicted cars
 
 int32 NO_VEHICLE=-1             # value of leader_id / merger_id when there is none
 
