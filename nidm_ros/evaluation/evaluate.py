@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                             help=f'(default {getattr(defaults, name)})')
 
 
-def load_models(names: list[str], folder: Path) -> dict[str, tuple[Any, dict]]:
+def load_models(names: list[str], folder: Path) -> dict[str, tuple[Any, Any]]:
     """Load each model's checkpoint; a missing or broken file is a CommandError naming it."""
     from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
     loaded = {}
@@ -119,8 +119,8 @@ def run(args: argparse.Namespace) -> int:
     if protocol.trajectories < 2 or protocol.samples < 1 or protocol.horizon_steps < 10:
         raise CommandError('need --trajectories ≥ 2, --samples ≥ 1 and --horizon-steps ≥ 10')
     models = load_models(args.models, args.checkpoints)
-    sim_config = SimConfig.from_dict(next(iter(models.values()))[1]['sim_config'])
-    scaler = next(iter(models.values()))[1]['scaler']
+    first = next(iter(models.values()))[1]
+    sim_config, scaler = first.sim_config, first.scaler
     episodes = select_episodes(sim_config, protocol)
     print(f'{protocol.trajectories} trajectories from {len(episodes)} episodes of seed {protocol.seed}, '
           f'{protocol.samples} traces each, {protocol.horizon_steps} steps')
@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
             continue
         policy, info = models[name]
         started = time.perf_counter()
-        rollouts = run_closed_loop(policy, info['scaler'], sim_config, protocol, episodes, progress=True)
+        rollouts = run_closed_loop(policy, info.scaler, sim_config, protocol, episodes, progress=True)
         elapsed = time.perf_counter() - started
         rollouts_of[name] = rollouts
         results[name] = summarize(rollouts)
@@ -144,8 +144,7 @@ def run(args: argparse.Namespace) -> int:
         print(f'{report.NAMES[name]:>11}: {elapsed:5.1f} s, collisions {c["count"]}/{c["rollouts"]} '
               f'({c["rate_percent"]:.2f} %), RWSE position @10 s {results[name]["rwse_position"][-1]:.2f} m')
 
-    dataset = build_dataset(DatasetConfig(**models[next(iter(models))][1]['dataset_config'])
-                            if 'dataset_config' in models[next(iter(models))][1] else DatasetConfig(), sim_config)
+    dataset = build_dataset(DatasetConfig(**first.dataset['config']), sim_config)  # the training data, rebuilt
     probes = {}
     for name in ('nidm', 'cvae'):
         if name in models:

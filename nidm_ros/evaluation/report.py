@@ -89,7 +89,7 @@ def _scenario(model: tuple, sim_config: SimConfig, protocol: ProtocolConfig, epi
     """The paper's Fig. 4: an aggressive driver a merger cuts in front of, 100 NIDM samples."""
     from dataclasses import replace
     policy, info = model
-    probe = run_closed_loop(policy, info['scaler'], sim_config, replace(protocol, samples=1), episodes)
+    probe = run_closed_loop(policy, info.scaler, sim_config, replace(protocol, samples=1), episodes)
     yielding = probe.true_attention.any(axis=1)
     if not yielding.any():
         return None
@@ -97,7 +97,7 @@ def _scenario(model: tuple, sim_config: SimConfig, protocol: ProtocolConfig, epi
     driver = int(candidates[np.argmax(probe.aggressiveness[candidates])])
     episode = int(probe.episode[driver])
     one = replace(protocol, samples=SCENARIO_SAMPLES)
-    rollouts = run_closed_loop(policy, info['scaler'], sim_config, one, [episode], generator_seed=1)
+    rollouts = run_closed_loop(policy, info.scaler, sim_config, one, [episode], generator_seed=1)
     index = int(np.nonzero(rollouts.vehicle == probe.vehicle[driver])[0][0])
     plt = _plt()
     dt = sim_config.road.dt

@@ -226,6 +226,9 @@ class LatentRolloutPolicy(DriverPolicy):
     def latent(self, state: Any) -> torch.Tensor:
         return state.latent
 
+    def latent_mean(self, history: torch.Tensor) -> torch.Tensor:
+        return self.encoder(history, None)[1].mean  # the prior P(Z | h_x)
+
 
 # ----------------------------------------------------------------------------------------------
 # NIDM

@@ -56,6 +56,14 @@ class DriverPolicy(nn.Module):
         """(N, 5) θ_IDM of every rollout in IDM_PARAMETERS order, or None for models without."""
         return None
 
+    def latent_mean(self, history: torch.Tensor) -> torch.Tensor | None:
+        """
+        (B, latent_dim) the prior's mean latent for each history, or None for models without a latent.
+
+        :param history: (B, H, 13) standardised features, as for `begin`.
+        """
+        return None
+
     def latent(self, state: Any) -> torch.Tensor | None:
         """(N, latent_dim) the latent sample of every rollout, or None for models without."""
         return None

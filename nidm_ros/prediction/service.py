@@ -16,10 +16,12 @@ Who is predicted how:
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -165,9 +167,12 @@ class ScenePredictor:
         """Load a checkpoint (see nidm_ros.learning.checkpoint) and wrap it."""
         from nidm_ros.learning.checkpoint import load_checkpoint
         policy, info = load_checkpoint(path)
-        return cls(policy, info['scaler'], SimConfig.from_dict(info['sim_config']),
-                   info.get('dataset_config', {}).get('history_steps', 30), config,
-                   model_name=info['model_name'], model_version=str(info.get('version', '')))
+        dataset_config = (info.dataset or {}).get('config') or {}
+        metrics = info.metrics or {}
+        version = f'{info.version} {Path(path).name}' + (f" epoch {metrics['best_epoch']}"
+                                                         if 'best_epoch' in metrics else '')
+        return cls(policy, info.scaler, info.sim_config, int(dataset_config.get('history_steps', 30)), config,
+                   model_name=info.model_name, model_version=version)
 
     # -- input -------------------------------------------------------------------------------
 
@@ -206,6 +211,16 @@ class ScenePredictor:
             for gone in set(self._history) - seen:  # a vehicle that left the scene starts afresh
                 del self._history[gone]
         return report
+
+    def snapshot(self) -> 'ScenePredictor':
+        """
+        A copy to `predict` from while `update` goes on in another thread: it shares the model and
+        holds copies of the histories and the last scene (a few kB), so neither disturbs the other.
+        """
+        other = copy.copy(self)
+        other._history = {k: deque(v, maxlen=v.maxlen) for k, v in self._history.items()}
+        other._last_valid = list(self._last_valid)
+        return other
 
     def _check(self, vehicles: tuple[VehicleObservation, ...], report: InputReport) -> list[VehicleObservation]:
         counts: dict[int, int] = {}
