@@ -1,0 +1,171 @@
+"""
+The evaluator node: records the scene, the ground truth and every prediction topic into a
+rosbag2 bag folder (metadata.yaml version 9 + one zstd-chunked .mcap with ros2msg schemas and
+the publishers' QoS), for `nidm analyze`, `ros2 bag play` and the replay node.
+
+It subscribes to the listed `topics` as soon as they appear, and to every topic of type
+nidm_msgs/msg/PredictionArray (so several predictors are recorded side by side), optionally the
+markers, /diagnostics and /clock. Messages are taken serialized (no decoding) and written with
+their receive time as log time and their source time as publish time, as rosbag2 does.
+
+Nothing received is lost: on SIGINT or SIGTERM the bag is closed with every message the node
+took; a completed chunk reaches the disk at least every `flush_interval` seconds, so after
+SIGKILL the bag reads up to its last chunk (and `nidm analyze` says what was cut).
+
+Parameters: the fields of EvaluatorOptions below.
+
+Examples:
+  ros2 run nidm_ros evaluator --ros-args -p output:=recordings/run1
+  ros2 run nidm_ros evaluator --ros-args -p output:=recordings/run2 -p record_markers:=true
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+
+from nidm_ros.mcap_io import BagError, BagWriter, QosProfile
+from nidm_ros.nodes import topics
+from nidm_ros.nodes.params import declare_config
+from nidm_ros.sim.config import ConfigError
+
+
+@dataclass(frozen=True)
+class EvaluatorOptions:
+    """The evaluator node's parameters."""
+
+    output: str = ''
+    """Bag folder to create; '' gives recordings/run_<date>_<time> (relative to the working directory)."""
+    overwrite: bool = False
+    """Replace an existing bag folder (else an existing folder is an error)."""
+    topics: tuple[str, ...] = (topics.SCENE, topics.GROUND_TRUTH)
+    """Topics recorded whatever their type, as soon as they appear."""
+    record_predictions: bool = True
+    """Also record every topic of type nidm_msgs/msg/PredictionArray."""
+    record_markers: bool = False
+    """Also record /nidm/prediction_markers."""
+    record_diagnostics: bool = False
+    """Also record /diagnostics."""
+    record_clock: bool = False
+    """Also record /clock."""
+    discovery_period: float = 0.2
+    """Seconds between looks for new topics (wall clock)."""
+    queue_depth: int = 1000
+    """Subscription queue depth (reliable topics), so bursts are not lost."""
+    chunk_size: int = 1048576
+    """Complete an MCAP chunk at this many uncompressed bytes."""
+    flush_interval: float = 1.0
+    """Complete a chunk at the latest this many seconds after its first message (bounds the loss at SIGKILL)."""
+    compression: str = 'zstd'
+    """Chunk compression: zstd, lz4 or none."""
+
+
+class EvaluatorNode(Node):
+    """Subscribes raw to the recorded topics and writes every message to the bag."""
+
+    def __init__(self, **kwargs):
+        super().__init__('evaluator', **kwargs)
+        self.options = declare_config(self, EvaluatorOptions)
+        output = self.options.output or time.strftime('recordings/run_%Y%m%d_%H%M%S')
+        self.path = Path(output)
+        wanted = list(self.options.topics)
+        for flag, topic in ((self.options.record_markers, topics.MARKERS),
+                            (self.options.record_diagnostics, topics.DIAGNOSTICS),
+                            (self.options.record_clock, topics.CLOCK)):
+            if flag and topic not in wanted:
+                wanted.append(topic)
+        self.wanted = wanted
+        self.bag = BagWriter(self.path, chunk_size=self.options.chunk_size, flush_interval=self.options.flush_interval,
+                             compression=self.options.compression, overwrite=self.options.overwrite,
+                             background_flush=True, custom_data={'recorded_by': 'nidm_ros evaluator'})
+        self.counts: dict[str, int] = {}
+        self._recording: dict[str, object] = {}
+        self._problems: set[str] = set()
+        self._discover()
+        self.create_timer(self.options.discovery_period, self._discover)
+        self.get_logger().info(f'recording into {self.path}: {", ".join(wanted)}'
+                               + (' and every PredictionArray topic' if self.options.record_predictions else ''))
+
+    def _discover(self) -> None:
+        """Subscribe to wanted topics that have appeared since the last look."""
+        for name, types in self.get_topic_names_and_types():
+            if name in self._recording or not types:
+                continue
+            if name in self.wanted or (self.options.record_predictions and topics.PREDICTIONS_TYPE in types):
+                self._subscribe(name, topics.PREDICTIONS_TYPE if topics.PREDICTIONS_TYPE in types else types[0])
+
+    def _subscribe(self, name: str, type_name: str) -> None:
+        try:
+            message_type = topics.message_class(type_name)
+        except LookupError as error:
+            if name not in self._problems:
+                self._problems.add(name)
+                self.get_logger().error(f'cannot record {name}: {error}')
+            return
+        publishers = self.get_publishers_info_by_topic(name)
+        offered = [QosProfile.from_rclpy(p.qos_profile) for p in publishers]
+        qos = topics.recorder_qos(self.options.queue_depth)
+        if any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in publishers):
+            qos.reliability = ReliabilityPolicy.BEST_EFFORT  # what every publisher can serve, as rosbag2
+        if publishers and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers):
+            qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
+        try:
+            self.bag.add_topic(name, type_name, qos=offered or None)
+        except BagError as error:
+            self._problems.add(name)
+            self.get_logger().error(f'cannot record {name}: {error}')
+            return
+        self.counts[name] = 0
+
+        def record(data: bytes, info: dict, topic: str = name) -> None:
+            self.bag.write(topic, data, log_time_ns=info['received_timestamp'] or time.time_ns(),
+                           publish_time_ns=info['source_timestamp'] or None)
+            self.counts[topic] += 1
+
+        self._recording[name] = self.create_subscription(message_type, name, record, qos, raw=True)
+        self.get_logger().info(f'recording {name} ({type_name})')
+
+    def destroy_node(self) -> None:
+        """Close the bag with every message taken so far, then the node."""
+        for subscription in self._recording.values():
+            self.destroy_subscription(subscription)
+        self._recording.clear()
+        metadata = self.bag.close()
+        if metadata is not None:
+            counts = ', '.join(f'{t}: {n}' for t, n in self.counts.items())
+            text = f'closed {self.path}: {metadata.message_count} messages ({counts})'
+            if rclpy.ok(context=self.context):
+                self.get_logger().info(text)
+            else:  # after SIGINT/SIGTERM the context is down, and with it /rosout
+                print(f'[evaluator] {text}', file=sys.stderr, flush=True)
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the evaluator until SIGINT/SIGTERM, then close the bag; returns the exit code."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = EvaluatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ConfigError, BagError, ValueError, OSError) as error:
+        print(f'evaluator: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

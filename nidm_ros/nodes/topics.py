@@ -1,0 +1,86 @@
+"""
+Topic names and QoS profiles shared by the nodes (documented in docs/ros.md).
+
+| topic | type | publisher QoS |
+|---|---|---|
+| /clock | rosgraph_msgs/Clock | best effort, keep last 1 (as rclcpp's ClockQoS) |
+| /nidm/scene | nidm_msgs/TrafficScene | reliable, volatile, keep last 10 |
+| /nidm/ground_truth | nidm_msgs/GroundTruth | reliable, volatile, keep last 10 |
+| /nidm/merge_plan | nidm_msgs/MergePlan | reliable, volatile, keep last 1 (subscribed) |
+| /nidm/predictions | nidm_msgs/PredictionArray | reliable, volatile, keep last 1 (as Autoware's objects) |
+| /nidm/prediction_markers | visualization_msgs/MarkerArray | reliable, volatile, keep last 1 |
+| /diagnostics | diagnostic_msgs/DiagnosticArray | reliable, volatile, keep last 10 |
+"""
+
+from __future__ import annotations
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+CLOCK = '/clock'
+SCENE = '/nidm/scene'
+GROUND_TRUTH = '/nidm/ground_truth'
+MERGE_PLAN = '/nidm/merge_plan'
+PREDICTIONS = '/nidm/predictions'
+MARKERS = '/nidm/prediction_markers'
+DIAGNOSTICS = '/diagnostics'
+
+SCENE_TYPE = 'nidm_msgs/msg/TrafficScene'
+GROUND_TRUTH_TYPE = 'nidm_msgs/msg/GroundTruth'
+PREDICTIONS_TYPE = 'nidm_msgs/msg/PredictionArray'
+MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+
+
+def reliable(depth: int) -> QoSProfile:
+    """Reliable, volatile, keep last `depth`."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def clock_qos() -> QoSProfile:
+    """/clock: best effort, keep last 1 (what rclcpp's ClockQoS and ros2 bag play use)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def scene_qos() -> QoSProfile:
+    """Scenes and ground truth: reliable, keep last 10 (a subscriber that falls behind loses the oldest)."""
+    return reliable(10)
+
+
+def prediction_qos() -> QoSProfile:
+    """Predictions, markers and merge plans: reliable, keep last 1 (only the newest matters)."""
+    return reliable(1)
+
+
+def diagnostics_qos() -> QoSProfile:
+    """/diagnostics: reliable, keep last 10 (the rclcpp diagnostic_updater's default)."""
+    return reliable(10)
+
+
+def recorder_qos(depth: int = 1000) -> QoSProfile:
+    """What the evaluator subscribes with: reliable, a deep queue, so bursts are not lost."""
+    return reliable(depth)
+
+
+def message_class(type_name: str):
+    """
+    The Python class of a message type name.
+
+    :param type_name: 'pkg/msg/Type' (or 'pkg/Type').
+    :raises LookupError: when the package is not installed or has no such message.
+    """
+    import importlib
+
+    parts = type_name.split('/')
+    if len(parts) == 2:
+        parts = [parts[0], 'msg', parts[1]]
+    if len(parts) != 3 or not all(parts):
+        raise LookupError(f'{type_name!r} is not a message type name (pkg/msg/Type)')
+    package, namespace, name = parts
+    try:
+        module = importlib.import_module(f'{package}.{namespace}')
+        return getattr(module, name)
+    except (ImportError, AttributeError):
+        raise LookupError(f'message type {type_name} is not installed (no {package}.{namespace}.{name}); '
+                          'build and source its package') from None
