@@ -70,7 +70,8 @@ AUTHORS_COLLISION_DISTANCE = 3.0
 def joint_rollout(policy: DriverPolicy, scaler: Any, state: TrafficState, drivers: Drivers,
                   prev_accel: NDArray[np.float64], driven: NDArray[np.bool_], history: NDArray[np.float64],
                   samples: int, horizon: int, sim_config: SimConfig, script: Script | None = None,
-                  generator_seed: int | None = 0, progress: str | None = None) -> JointRollout:
+                  generator_seed: int | None = 0, progress: str | None = None,
+                  safety: bool = True) -> JointRollout:
     """
     Roll a scene forward with the policy driving the `driven` vehicles, K samples each.
 
@@ -86,6 +87,8 @@ def joint_rollout(policy: DriverPolicy, scaler: Any, state: TrafficState, driver
     :param script: optional overrides for the vehicles the policy does not drive.
     :param generator_seed: seeds torch's generator for the latent samples (None: leave it).
     :param progress: a label to show a progress bar with.
+    :param safety: compute headway, collision and close_call (False leaves them zero: faster, for
+        the predictor, which does not publish them).
     :return: the trajectories and the policy's outputs.
     """
     k = samples
@@ -115,8 +118,8 @@ def joint_rollout(policy: DriverPolicy, scaler: Any, state: TrafficState, driver
     if progress:
         from tqdm import tqdm
         iterator = tqdm(iterator, desc=progress, unit='step', leave=False)
+    neighbours = find_neighbours(state, world, sim_config)
     for i in iterator:
-        neighbours = find_neighbours(state, world, sim_config)
         channels = state_channels(state, world, neighbours, prev_accel)[rows, cols]  # (B·K, C)
         features = standardize(scene_features(channels, fill, ramp_end), scaler)
         with torch.no_grad():
@@ -126,17 +129,20 @@ def joint_rollout(policy: DriverPolicy, scaler: Any, state: TrafficState, driver
         if override is None:
             override = np.full(state.position.shape, np.nan)
         override[rows, cols] = action.accel.double().numpy()
-        state, record = step(state, world, sim_config, accel_override=override, merge_override=merges)
+        state, record = step(state, world, sim_config, accel_override=override, merge_override=merges,
+                             neighbours=neighbours)
         prev_accel = record.accel
         if action.attention is not None:
             if attention is None:
                 attention = np.zeros((len(rows), horizon, 2))
             attention[:, i] = action.attention.double().numpy()
-        after = find_neighbours(state, world, sim_config)
+        neighbours = find_neighbours(state, world, sim_config)  # of the new state: used again next step
         out['position'][:, i], out['speed'][:, i], out['lateral'][:, i] = state.position, state.speed, state.lateral
-        out['accel'][:, i], out['collision'][:, i] = record.accel, record.collision
-        out['headway'][:, i] = headway(state, world, after)
-        out['close_call'][:, i] = close_call(state, after)
+        out['accel'][:, i] = record.accel
+        if safety:
+            out['collision'][:, i] = record.collision
+            out['headway'][:, i] = headway(state, world, neighbours)
+            out['close_call'][:, i] = close_call(state, neighbours)
     return JointRollout(**out, attention=attention,
                         idm_parameters=None if idm is None else idm.double().numpy(),
                         latent=None if latent is None else latent.double().numpy(), rows=rows, cols=cols)

@@ -316,7 +316,7 @@ class ScenePredictor:
 
         if driven.any():
             joint = joint_rollout(self.policy, self.scaler, state, drivers, prev, driven, history, k, horizon,
-                                  self.sim_config, script, generator_seed=self.config.seed + scene.step)
+                                  self.sim_config, script, generator_seed=self.config.seed + scene.step, safety=False)
         else:
             joint = None
         forecasts = []

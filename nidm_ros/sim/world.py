@@ -215,7 +215,8 @@ def yields_to_merger(ego_position: NDArray, ego_speed: NDArray, leader_position:
 
 
 def step(state: TrafficState, drivers: Drivers, config: SimConfig, accel_override: FloatArray | None = None,
-         merge_override: BoolArray | None = None) -> tuple[TrafficState, StepRecord]:
+         merge_override: BoolArray | None = None,
+         neighbours: Neighbours | None = None) -> tuple[TrafficState, StepRecord]:
     """
     Advance every episode by one step of config.road.dt.
 
@@ -226,6 +227,7 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, accel_overrid
         not NaN (a learned model driving some vehicles) [m/s²]; speeds still never go negative.
     :param merge_override: (episodes, vehicles) merge decisions that replace MOBIL's (replaying
         the ground truth's decisions), for vehicles still in the ramp lane.
+    :param neighbours: find_neighbours(state, drivers, config) when the caller has it already.
     :return: the traffic at t + dt, and what was decided at t.
     """
     road, dt = config.road, config.road.dt
@@ -237,8 +239,8 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, accel_overrid
     def take(values: NDArray, index: IntArray) -> NDArray:  # values[e, index[..., e, i]]
         return np.take(values, rows + np.maximum(index, 0))
 
-    leader, leader_main, leader_ramp, follower_main, follower_ramp, merger = find_neighbours(
-        state, drivers, config)
+    leader, leader_main, leader_ramp, follower_main, follower_ramp, merger = (
+        find_neighbours(state, drivers, config) if neighbours is None else neighbours)
     in_main = (state.lane == MAIN_LANE) & exists
     in_ramp = (state.lane == RAMP_LANE) & exists
     has_merger = merger != NO_VEHICLE
