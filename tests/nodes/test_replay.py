@@ -1,0 +1,114 @@
+"""The replay node: recorded traffic into the predictor, bags of other writers, clear failures."""
+
+import pytest
+from rclpy.serialization import serialize_message
+
+from nidm_ros.mcap_io import BagWriter, DefinitionSource, MessageDefinition
+from nidm_ros.nodes import topics
+from tests.nodes.conftest import simulator_scenes
+
+SCENES = 40
+
+
+def stamp_ns(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+
+
+@pytest.fixture(scope='module')
+def scenes():
+    return simulator_scenes(episodes=1, steps=SCENES)
+
+
+def write_ros2_bag_record_style(path, scenes):
+    """A bag as `ros2 bag record` leaves it, written by an independent writer (rosbags)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    definitions = DefinitionSource()
+    definition = definitions.full_text(topics.SCENE_TYPE)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection(topics.SCENE, topics.SCENE_TYPE, msgdef=definition.text,
+                                           rihs01=definitions.type_hash(topics.SCENE_TYPE))
+        other = writer.add_connection('/chatter', 'std_msgs/msg/String',
+                                      msgdef='string data', rihs01=definitions.type_hash('std_msgs/msg/String'))
+        from std_msgs.msg import String
+        for i, message in enumerate(scenes):
+            writer.write(connection, 1_700_000_000_000_000_000 + stamp_ns(message), serialize_message(message))
+            if i % 10 == 0:
+                writer.write(other, 1_700_000_000_000_000_000 + stamp_ns(message) + 1,
+                             serialize_message(String(data=f'hello {i}')))
+
+
+@pytest.mark.parametrize('writer', ['evaluator', 'ros2 bag record'])
+def test_replayed_scenes_are_predicted(tmp_path, scenes, checkpoint, start_node, probe, writer):
+    from nidm_msgs.msg import PredictionArray
+
+    bag = tmp_path / 'bag'
+    if writer == 'evaluator':
+        with BagWriter(bag) as out:
+            out.add_topic(topics.SCENE, topics.SCENE_TYPE)
+            for message in scenes:
+                out.write(topics.SCENE, serialize_message(message), log_time_ns=stamp_ns(message))
+    else:
+        write_ros2_bag_record_style(bag, scenes)
+    predictions = probe.subscribe(topics.PREDICTIONS, PredictionArray, topics.prediction_qos())
+    predictor = start_node('predictor', checkpoint=str(checkpoint), samples=5, horizon_steps=20)
+    predictor.wait_for_output('-> /nidm/predictions')
+    replay = start_node('replay', bag=str(bag), rate=2.0, wait_for_subscribers=1, exclude_topics=['/chatter'])
+    probe.spin_until(lambda: not replay.running(), timeout=90, what='the end of the replay')
+    assert replay.process.returncode == 0, replay.output
+    assert f'playing {SCENES} messages of /nidm/scene' in replay.output
+    probe.spin_until(lambda: predictions and predictions[-1].step == SCENES - 1, timeout=30,
+                     what='the prediction of the last replayed scene')
+    assert len(predictions) >= 3
+    steps = [p.step for p in predictions]
+    assert steps == sorted(steps) and all(p.episode == 0 for p in predictions)
+    by_step = {m.step: m for m in scenes}
+    for p in predictions:
+        assert stamp_ns(p) == stamp_ns(by_step[p.step])  # the replayed scene's own stamp
+        assert {v.vehicle_id for v in p.predictions} == {v.id for v in by_step[p.step].vehicles}
+
+
+def test_topic_filter_and_types_of_other_packages(tmp_path, scenes, start_node, probe):
+    from std_msgs.msg import String
+
+    bag = tmp_path / 'bag'
+    write_ros2_bag_record_style(bag, scenes)
+    chatter = probe.subscribe('/chatter', String, topics.reliable(10))
+    replay = start_node('replay', bag=str(bag), rate=4.0, topics=['/chatter'], wait_for_subscribers=1)
+    probe.spin_until(lambda: not replay.running(), timeout=60, what='the end of the replay')
+    assert replay.process.returncode == 0, replay.output
+    probe.spin_for(0.5)
+    assert [m.data for m in chatter] == [f'hello {i}' for i in range(0, SCENES, 10)]
+
+
+@pytest.mark.parametrize('content, words', [
+    (b'this is not a bag at all, just text\n' * 10, 'not an MCAP file'),
+    (b'', 'is empty'),
+    (None, 'no bag at'),
+])
+def test_corrupt_or_missing_file_fails_clearly(tmp_path, start_node, content, words):
+    path = tmp_path / 'recording.mcap'
+    if content is not None:
+        path.write_bytes(content)
+    replay = start_node('replay', bag=str(path))
+    assert replay.wait(timeout=60) == 2
+    assert words in replay.output and 'replay:' in replay.output
+    assert 'Traceback' not in replay.output
+
+
+def test_missing_bag_parameter_fails_clearly(start_node):
+    replay = start_node('replay')
+    assert replay.wait(timeout=60) == 2
+    assert 'bag parameter is required' in replay.output and 'Traceback' not in replay.output
+
+
+def test_bag_of_unknown_types_fails_clearly(tmp_path, start_node):
+    bag = tmp_path / 'bag'
+    with BagWriter(bag) as out:
+        out.add_topic('/strange', 'not_installed_msgs/msg/Thing', type_hash='',
+                      definition=MessageDefinition('not_installed_msgs/msg/Thing', 'ros2msg', 'int32 x'))
+        out.write('/strange', b'\x00\x01\x00\x00\x05\x00\x00\x00', log_time_ns=1)
+    replay = start_node('replay', bag=str(bag))
+    assert replay.wait(timeout=60) == 2
+    assert 'nothing to play' in replay.output and 'not_installed_msgs' in replay.output
+    assert 'Traceback' not in replay.output
