@@ -94,14 +94,24 @@ class EvaluatorNode(Node):
                                + (' and every PredictionArray topic' if self.options.record_predictions else ''))
 
     def _discover(self) -> None:
-        """Subscribe to wanted topics that have appeared since the last look."""
+        """Subscribe to wanted topics that have appeared since the last look (ours at once)."""
+        known = topics.known_topics()
+        for name in self.wanted:
+            if name in known and name not in self._recording and name not in self._problems:
+                self._subscribe(name, known[name][0], known[name][1])
         for name, types in self.get_topic_names_and_types():
             if name in self._recording or not types:
                 continue
             if name in self.wanted or (self.options.record_predictions and topics.PREDICTIONS_TYPE in types):
                 self._subscribe(name, topics.PREDICTIONS_TYPE if topics.PREDICTIONS_TYPE in types else types[0])
 
-    def _subscribe(self, name: str, type_name: str) -> None:
+    def _subscribe(self, name: str, type_name: str, offered_qos=None) -> None:
+        """
+        Subscribe raw to a topic and add it to the bag.
+
+        :param offered_qos: the publishers' QoS where known in advance (the project's own topics);
+            default: asked from the graph, as rosbag2 does.
+        """
         try:
             message_type = topics.message_class(type_name)
         except LookupError as error:
@@ -109,12 +119,13 @@ class EvaluatorNode(Node):
                 self._problems.add(name)
                 self.get_logger().error(f'cannot record {name}: {error}')
             return
-        publishers = self.get_publishers_info_by_topic(name)
-        offered = [QosProfile.from_rclpy(p.qos_profile) for p in publishers]
+        profiles = [offered_qos] if offered_qos is not None else [
+            p.qos_profile for p in self.get_publishers_info_by_topic(name)]
+        offered = [QosProfile.from_rclpy(p) for p in profiles]
         qos = topics.recorder_qos(self.options.queue_depth)
-        if any(p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in publishers):
+        if any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in profiles):
             qos.reliability = ReliabilityPolicy.BEST_EFFORT  # what every publisher can serve, as rosbag2
-        if publishers and all(p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in publishers):
+        if profiles and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in profiles):
             qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
         try:
             self.bag.add_topic(name, type_name, qos=offered or None)

@@ -80,7 +80,7 @@ class ReplayNode(Node):
         chosen = [t for t in self.reader.topics.values()
                   if (not self.options.topics or t.name in self.options.topics)
                   and t.name not in self.options.exclude_topics and t.message_count > 0]
-        self._publishers = {}
+        self._players = {}
         for topic in chosen:
             try:
                 message_type = topics.message_class(topic.type_name)
@@ -93,8 +93,8 @@ class ReplayNode(Node):
                 qos.reliability = ReliabilityPolicy.BEST_EFFORT
             if profiles and all(p.durability == 'transient_local' for p in profiles):
                 qos.durability = DurabilityPolicy.TRANSIENT_LOCAL
-            self._publishers[topic.name] = self.create_publisher(message_type, topic.name, qos)
-        if not self._publishers:
+            self._players[topic.name] = self.create_publisher(message_type, topic.name, qos)
+        if not self._players:
             wanted = ', '.join(self.options.topics) if self.options.topics else 'any topic'
             raise BagError(f'{self.options.bag}: nothing to play (no messages of {wanted} with an installed type; '
                            f'the bag has {", ".join(self.reader.topics) or "no topics"})')
@@ -102,8 +102,8 @@ class ReplayNode(Node):
         self.exit_code = 0
         self.published = 0
         self._stop = threading.Event()
-        count = sum(self.reader.topics[name].message_count for name in self._publishers)
-        self.get_logger().info(f'playing {count} messages of {", ".join(self._publishers)} '
+        count = sum(self.reader.topics[name].message_count for name in self._players)
+        self.get_logger().info(f'playing {count} messages of {", ".join(self._players)} '
                                f'({self.reader.duration_ns / 1e9:.1f} s recorded) at rate {self.options.rate:g}'
                                + (', looping' if self.options.loop else ''))
         self._thread = threading.Thread(target=self._play, name='replay', daemon=True)
@@ -112,7 +112,7 @@ class ReplayNode(Node):
     def _wait_for_subscribers(self) -> None:
         wanted, started = self.options.wait_for_subscribers, time.monotonic()
         while wanted > 0 and not self._stop.is_set():
-            matched = sum(p.get_subscription_count() for p in self._publishers.values())
+            matched = sum(p.get_subscription_count() for p in self._players.values())
             if matched >= wanted:
                 return
             if time.monotonic() - started > self.options.wait_timeout:
@@ -145,7 +145,7 @@ class ReplayNode(Node):
 
     def _play_once(self) -> None:
         first_log, started = None, time.monotonic()
-        for topic, log_time_ns, _, data in self.reader.messages(list(self._publishers)):
+        for topic, log_time_ns, _, data in self.reader.messages(list(self._players)):
             if first_log is None:
                 first_log = log_time_ns
             due = started + (log_time_ns - first_log) / 1e9 / self.options.rate
@@ -154,7 +154,7 @@ class ReplayNode(Node):
                 return
             if self._stop.is_set():
                 return
-            self._publishers[topic].publish(data)
+            self._players[topic].publish(data)
             self.published += 1
 
     def destroy_node(self) -> None:

@@ -56,8 +56,10 @@ class SimulatorOptions:
     """After the last episode: 'exit' (the node ends, exit code 0) or 'idle' (it stays up, publishing nothing)."""
     wait_for_subscribers: int = 0
     """Hold the first scene until this many subscriptions match /nidm/scene (at most wait_timeout)."""
+    wait_for_ground_truth_subscribers: int = 0
+    """Also hold the first scene until this many subscriptions match /nidm/ground_truth (e.g. a recorder)."""
     wait_timeout: float = 30.0
-    """Longest wait for wait_for_subscribers [s, wall clock]."""
+    """Longest wait for the subscribers [s, wall clock]."""
     linger: float = 1.0
     """Wall-clock seconds to stay up after the last scene, so reliable subscribers get every message [s]."""
     publish_ground_truth: bool = True
@@ -89,7 +91,7 @@ class SimulatorNode(Node):
             if self.options.publish_ground_truth else None
         from rosgraph_msgs.msg import Clock as ClockMessage
         self._clock_message = ClockMessage
-        self._clock = self.create_publisher(ClockMessage, topics.CLOCK, topics.clock_qos())
+        self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK, topics.clock_qos())
         self._dt_ns = round(self.config.road.dt * 1e9)
         self._episode = self.options.first_episode
         self._state = self._drivers = self._previous_accel = None
@@ -126,7 +128,7 @@ class SimulatorNode(Node):
         scene.step = self._step
         clock = self._clock_message()
         set_stamp(clock.clock, stamp_ns)
-        self._clock.publish(clock)
+        self._clock_publisher.publish(clock)
         self._scene.publish(scene)
         if self._truth is not None:
             self._truth.publish(ground_truth_message(drivers, record, 0, scene.header, self._episode, self._step))
@@ -138,14 +140,17 @@ class SimulatorNode(Node):
 
     def _ready(self) -> bool:
         """Whether the first scene may go out (wait_for_subscribers)."""
-        wanted = self.options.wait_for_subscribers
-        if wanted <= 0 or self._episode != self.options.first_episode or self._global_step:
+        if self._global_step:
             return True
-        if self._scene.get_subscription_count() >= wanted:
+        missing = []
+        for publisher, wanted in ((self._scene, self.options.wait_for_subscribers),
+                                  (self._truth, self.options.wait_for_ground_truth_subscribers)):
+            if publisher is not None and publisher.get_subscription_count() < wanted:
+                missing.append(f'{publisher.get_subscription_count()} of {wanted} subscribers on {publisher.topic_name}')
+        if not missing:
             return True
         if time.monotonic() - self._waiting_since > self.options.wait_timeout:
-            self.get_logger().warn(f'only {self._scene.get_subscription_count()} of {wanted} subscribers '
-                                   f'after {self.options.wait_timeout:g} s; starting anyway')
+            self.get_logger().warn(f'only {", ".join(missing)} after {self.options.wait_timeout:g} s; starting anyway')
             return True
         return False
 

@@ -29,6 +29,7 @@ GROUND_TRUTH_TYPE = 'nidm_msgs/msg/GroundTruth'
 PREDICTIONS_TYPE = 'nidm_msgs/msg/PredictionArray'
 MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
 
 
 def reliable(depth: int) -> QoSProfile:
@@ -84,3 +85,10 @@ def message_class(type_name: str):
     except (ImportError, AttributeError):
         raise LookupError(f'message type {type_name} is not installed (no {package}.{namespace}.{name}); '
                           'build and source its package') from None
+
+
+def known_topics() -> dict[str, tuple[str, QoSProfile]]:
+    """The project's own topics: name -> (type, the QoS its publisher offers)."""
+    return {SCENE: (SCENE_TYPE, scene_qos()), GROUND_TRUTH: (GROUND_TRUTH_TYPE, scene_qos()),
+            PREDICTIONS: (PREDICTIONS_TYPE, prediction_qos()), MARKERS: (MARKERS_TYPE, prediction_qos()),
+            DIAGNOSTICS: (DIAGNOSTICS_TYPE, diagnostics_qos()), CLOCK: (CLOCK_TYPE, clock_qos())}
