@@ -1,0 +1,134 @@
+"""nidm analyze on bags with known answers: perfect and offset predictions, a collision, cut bags."""
+
+import math
+
+import numpy as np
+import pytest
+from rclpy.serialization import serialize_message
+
+from nidm_ros.cli import main
+from nidm_ros.evaluation.analyze import analyse
+from nidm_ros.mcap_io import BagWriter
+from nidm_ros.sim import SimConfig, simulate
+from nidm_ros.sim.config import with_overrides
+
+STEPS, HORIZON, SAMPLES = 40, 10, 3
+SCENE, TRUTH, PREDICTIONS = '/nidm/scene', '/nidm/ground_truth', '/nidm/predictions'
+
+
+@pytest.fixture(scope='module')
+def log():
+    config = with_overrides(SimConfig(), {'scenario.vehicle_counts': [5], 'scenario.steps': STEPS})
+    return simulate(config, seed=3, episodes=2)
+
+
+def write_bag(path, log, offset=0.0, collide_at=None, cut=False):
+    """
+    Scenes and truth of the log, and predictions every 5 steps made from the true future + offset.
+
+    :param collide_at: (episode, step) whose prediction puts vehicle 1 onto vehicle 2 in sample 0.
+    """
+    from nidm_msgs.msg import DriverTruth, GroundTruth, ParameterSummary, PredictionArray, TrafficScene
+    from nidm_msgs.msg import VehiclePrediction, VehicleState
+
+    writer = BagWriter(path, chunk_size=20_000)
+    writer.add_topic(SCENE, 'nidm_msgs/msg/TrafficScene')
+    writer.add_topic(TRUTH, 'nidm_msgs/msg/GroundTruth')
+    writer.add_topic(PREDICTIONS, 'nidm_msgs/msg/PredictionArray')
+    d = log.drivers
+    time_ns = 0
+    for e in range(log.n_episodes):
+        present = np.nonzero(d.exists[e])[0]
+        for t in range(STEPS):
+            time_ns += 100_000_000
+            scene = TrafficScene(episode=e, step=t, step_duration=0.1)
+            scene.header.stamp.sec, scene.header.stamp.nanosec = divmod(time_ns, 1_000_000_000)
+            scene.vehicles = [VehicleState(id=int(i), lane=int(log.lane[e, t, i]), position=float(log.position[e, t, i]),
+                                           lateral=float(log.lateral[e, t, i]), speed=float(log.speed[e, t, i]),
+                                           length=5.0) for i in present]
+            truth = GroundTruth(header=scene.header, episode=e, step=t, drivers=[DriverTruth(
+                vehicle_id=int(i), desired_speed=float(d.desired_speed[e, i]), time_headway=float(d.time_headway[e, i]),
+                min_gap=float(d.min_gap[e, i]), max_accel=float(d.max_accel[e, i]), max_decel=float(d.max_decel[e, i]),
+                attention_merger=float(log.attention[e, t, i]), attention_leader=1.0 - float(log.attention[e, t, i]))
+                for i in present])
+            writer.write(SCENE, serialize_message(scene), time_ns)
+            writer.write(TRUTH, serialize_message(truth), time_ns)
+            if t % 5 or t + HORIZON >= STEPS:
+                continue
+            prediction = PredictionArray(header=scene.header, episode=e, step=t, model_name='oracle')
+            for i in present:
+                future = slice(t + 1, t + 1 + HORIZON)
+                position = np.tile(log.position[e, future, i] + offset, (SAMPLES, 1))
+                lateral = np.tile(log.lateral[e, future, i], (SAMPLES, 1))
+                if collide_at == (e, t) and i == 1:
+                    position[0] = log.position[e, future, 2]
+                    lateral[0] = log.lateral[e, future, 2]
+                attention = np.tile(log.attention[e, t:t + HORIZON, i].astype(float), (SAMPLES, 1))
+                p = VehiclePrediction(vehicle_id=int(i), method=0, samples=SAMPLES, steps=HORIZON, step_duration=0.1,
+                                      position=position.ravel().tolist(),
+                                      speed=np.tile(log.speed[e, future, i], (SAMPLES, 1)).ravel().tolist(),
+                                      accel=[0.0] * SAMPLES * HORIZON, lateral=lateral.ravel().tolist(),
+                                      attention_merger=attention.ravel().tolist(),
+                                      attention_leader=(1 - attention).ravel().tolist())
+                for name in ('desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel'):
+                    value = float(getattr(d, name)[e, i])
+                    setattr(p, name, [value] * SAMPLES)
+                    setattr(p, name + '_summary', ParameterSummary(mean=value, std=0.0))
+                prediction.predictions.append(p)
+            writer.write(PREDICTIONS, serialize_message(prediction), time_ns)
+    if cut:
+        writer.flush()
+        return path  # never closed: the file lacks its summary, as after SIGKILL
+    writer.close()
+    return path
+
+
+def test_perfect_predictions_score_zero_and_the_truth(tmp_path, log):
+    recording, (result,) = analyse(write_bag(tmp_path / 'bag', log))
+    assert not recording.truncated and len(recording.scenes) == 2 * STEPS
+    assert result.model_name == 'oracle' and result.predictions == 2 * len(range(0, STEPS - HORIZON, 5))
+    assert np.allclose(result.rwse_position, 0.0, atol=1e-3) and np.allclose(result.rwse_speed, 0.0, atol=1e-3)
+    assert result.horizon[0] == pytest.approx(0.1) and len(result.horizon) == HORIZON
+    assert all(m == result.predicted_vehicles for m in result.matched)
+    assert max(result.rwse_position_constant_speed) > 0.0
+    assert result.collisions['count'] == 0
+    for name, rho in result.parameter_correlation.items():
+        assert rho == pytest.approx(1.0), name
+    assert math.isnan(result.attention_auc) or result.attention_auc == pytest.approx(1.0)
+
+
+def test_an_offset_shows_as_rwse_and_an_overlap_as_one_collision(tmp_path, log):
+    _, (result,) = analyse(write_bag(tmp_path / 'offset', log, offset=2.0))
+    assert np.allclose(result.rwse_position, 2.0, atol=1e-3)
+    assert result.collisions['count'] == 0
+    _, (result,) = analyse(write_bag(tmp_path / 'collision', log, collide_at=(1, 10)))
+    assert result.collisions['count'] == 1
+    assert result.collisions['rollouts'] == result.predictions * SAMPLES
+
+
+def test_the_command_prints_the_summary_and_draws_the_plots(tmp_path, log, capsys):
+    bag = write_bag(tmp_path / 'bag', log, offset=1.0)
+    assert main(['analyze', str(bag), '--out', str(tmp_path / 'out')]) == 0
+    printed = capsys.readouterr().out
+    assert 'RWSE at 1 s: position 1.00 m' in printed
+    assert 'collisions among predicted rollouts: 0 of' in printed
+    for name in ('rwse.png', 'collisions.png', 'attention.png', 'parameters.png', 'summary.json'):
+        assert (tmp_path / 'out' / name).is_file()
+
+
+def test_a_cut_bag_is_analysed_and_said_to_be_cut(tmp_path, log, capsys):
+    bag = write_bag(tmp_path / 'bag', log, cut=True)
+    assert main(['analyze', str(bag), '--no-plots', '--out', str(tmp_path / 'out')]) == 0
+    assert 'WARNING: the bag is cut' in capsys.readouterr().out
+
+
+def test_no_bag_or_no_scenes_is_a_clear_error(tmp_path, capsys):
+    (tmp_path / 'junk.mcap').write_text('junk')
+    assert main(['analyze', str(tmp_path / 'junk.mcap')]) == 2
+    assert 'not an MCAP file' in capsys.readouterr().err
+    assert main(['analyze', str(tmp_path / 'missing')]) == 2
+    empty = tmp_path / 'empty'
+    with BagWriter(empty) as writer:
+        writer.add_topic('/other', 'std_msgs/msg/String')
+    assert main(['analyze', str(empty)]) == 2
+    assert 'no nidm_msgs/msg/TrafficScene messages' in capsys.readouterr().err
