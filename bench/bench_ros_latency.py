@@ -1,0 +1,291 @@
+"""
+End-to-end latency of the predictor node over DDS, the highest scene rate it sustains, and its
+memory under overload.
+
+Run: .venv/bin/python bench/bench_ros_latency.py [--model nidm] [--count 100] [--json]
+
+Starts the predictor node as its own process (the shipped model, K = 20 samples, 5 s horizon by
+default) in a private ROS domain with discovery on localhost, and publishes scenes of one
+simulated 6-vehicle episode from this process:
+
+1. latency: one scene at a time; time from publishing a scene to receiving its prediction
+   (matched by stamp), p50 / p99 / max, next to the predictor's own compute_time and the core's
+   predict() timed in this process on the same scenes (what DDS and the node add);
+2. rate: scenes at increasing rates for a few seconds each; the highest rate at which every
+   scene was predicted (none dropped as stale);
+3. overload: scenes at 10x that rate; the predictor's RSS before and after, and the latency of
+   the predictions it still publishes (the newest scene wins, so it stays bounded).
+
+Target on the 2-core CI machine: p99 <= 25 ms for 6 vehicles x 20 samples x 5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # the source tree
+
+TARGET_P99_MS = 25.0
+RATES = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
+
+
+def rss_mib(pid: int) -> float:
+    """Resident memory of a process [MiB] (Linux)."""
+    for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+        if line.startswith('VmRSS:'):
+            return int(line.split()[1]) / 1024.0
+    return float('nan')
+
+
+def make_scenes(vehicles: int, count: int, seed: int):
+    """TrafficScene messages of one simulated episode with this many vehicles (at most 200 steps)."""
+    from nidm_ros.nodes.conversions import scene_message
+    from nidm_ros.sim import SimConfig, spawn, step
+    from nidm_ros.sim.config import with_overrides
+
+    steps = min(200, count)
+    config = with_overrides(SimConfig(), {'scenario.vehicle_counts': [vehicles], 'scenario.steps': steps})
+    state, drivers = spawn(config, seed, [0])
+    previous, scenes = state.position * 0.0, []
+    for t in range(steps):
+        message = scene_message(state, drivers, previous, 0, 0, t * 100_000_000, 'map', 0.1)
+        message.step = t
+        scenes.append(message)
+        state, record = step(state, drivers, config)
+        previous = record.accel
+    return scenes
+
+
+def core_timing(checkpoint: Path, scenes, samples: int, horizon: int, repeats: int) -> list[float]:
+    """predict() of the core on the same scenes, in this process [s]."""
+    import torch
+
+    from nidm_ros.nodes.conversions import scene_from_message
+    from nidm_ros.prediction.service import PredictorConfig, ScenePredictor
+
+    torch.set_num_threads(1)
+    core = ScenePredictor.from_checkpoint(str(checkpoint), PredictorConfig(samples=samples, horizon_steps=horizon))
+    times = []
+    for message in scenes[:30 + repeats]:
+        core.update(scene_from_message(message))
+        if message.step >= 30:
+            started = time.perf_counter()
+            core.predict()
+            times.append(time.perf_counter() - started)
+    return times
+
+
+class Bench:
+    """The probe node: publishes scenes, receives predictions and diagnostics."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from nidm_msgs.msg import PredictionArray, TrafficScene
+
+        from nidm_ros.nodes import topics
+
+        rclpy.init()
+        self.rclpy = rclpy
+        self.node = rclpy.create_node('latency_bench')
+        self.scenes = self.node.create_publisher(TrafficScene, topics.SCENE, topics.scene_qos())
+        self.sent: dict[int, float] = {}
+        self.received: list[tuple[int, float, float]] = []  # (stamp ns, latency s, compute_time s)
+        self.diagnostics: dict[str, str] = {}
+        self.node.create_subscription(PredictionArray, topics.PREDICTIONS, self._on_prediction, topics.prediction_qos())
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                      topics.diagnostics_qos())
+
+    def _on_prediction(self, message) -> None:
+        now = time.perf_counter()
+        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        if stamp in self.sent:
+            self.received.append((stamp, now - self.sent[stamp], message.compute_time))
+
+    def _on_diagnostics(self, message) -> None:
+        self.diagnostics = {kv.key: kv.value for kv in message.status[0].values}
+
+    def spin(self, seconds: float) -> None:
+        deadline = time.perf_counter() + seconds
+        while time.perf_counter() < deadline:
+            self.rclpy.spin_once(self.node, timeout_sec=max(0.0, min(0.005, deadline - time.perf_counter())))
+
+    def publish(self, message) -> None:
+        stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+        self.sent[stamp] = time.perf_counter()
+        self.scenes.publish(message)
+
+    def wait_for(self, condition, timeout: float) -> bool:
+        deadline = time.perf_counter() + timeout
+        while not condition():
+            if time.perf_counter() > deadline:
+                return False
+            self.rclpy.spin_once(self.node, timeout_sec=0.002)
+        return True
+
+
+def restamped(scenes, offset_steps: int):
+    """The scenes again with stamps (and steps) moved on, so histories continue across phases."""
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from nidm_msgs.msg import TrafficScene
+    from nidm_ros.nodes.conversions import set_stamp
+
+    out = []
+    for i, scene in enumerate(scenes):
+        message = deserialize_message(serialize_message(scene), TrafficScene)
+        set_stamp(message.header.stamp, (offset_steps + i) * 100_000_000)
+        message.step = offset_steps + i
+        message.episode = 0
+        out.append(message)
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--model', default='nidm')
+    parser.add_argument('--checkpoint', default='')
+    parser.add_argument('--samples', type=int, default=20)
+    parser.add_argument('--horizon-steps', type=int, default=50)
+    parser.add_argument('--vehicles', type=int, default=6)
+    parser.add_argument('--count', type=int, default=100, help='scenes in the latency phase (default 100)')
+    parser.add_argument('--rate-seconds', type=float, default=4.0, help='seconds per rate in the rate phase')
+    parser.add_argument('--json', action='store_true')
+    args = parser.parse_args()
+
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 100))
+    os.environ.setdefault('AMENT_PREFIX_PATH', sys.prefix)
+    from nidm_ros.nodes.model_files import resolve_checkpoint
+
+    checkpoint = resolve_checkpoint(args.model, args.checkpoint)
+    env = {**os.environ, 'PYTHONPATH': str(ROOT), 'PYTHONUNBUFFERED': '1', 'OMP_NUM_THREADS': '1'}
+    log = open(Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_predictor_{os.getpid()}.log', 'w')
+    predictor = subprocess.Popen(
+        [sys.executable, '-m', 'nidm_ros.nodes.predictor', '--ros-args', '-p', f'checkpoint:={checkpoint}',
+         '-p', f'samples:={args.samples}', '-p', f'horizon_steps:={args.horizon_steps}',
+         '-p', 'diagnostics_period:=0.5'], env=env, stdout=log, stderr=subprocess.STDOUT)
+    results: dict = {'model': str(checkpoint), 'samples': args.samples, 'horizon_steps': args.horizon_steps,
+                     'vehicles': args.vehicles, 'cpu_count': os.cpu_count(), 'load_average': os.getloadavg()}
+    bench = None
+    try:
+        scenes = make_scenes(args.vehicles, args.count + 40, seed=11)
+        core = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50))
+        results['core_predict_ms'] = {'p50': 1e3 * float(np.median(core)), 'p99': 1e3 * float(np.quantile(core, 0.99))}
+        bench = Bench()
+        if not bench.wait_for(lambda: bench.scenes.get_subscription_count() > 0, timeout=120):
+            raise SystemExit('the predictor did not subscribe within 120 s:\n' + Path(log.name).read_text()[-2000:])
+        # 1. latency, one scene at a time (after 30 scenes of history)
+        stream = restamped(scenes, 0)
+        for message in stream[:30]:
+            bench.publish(message)
+            bench.spin(0.01)
+        bench.wait_for(lambda: bench.received, timeout=60)
+        bench.spin(0.5)
+        bench.received.clear()
+        for message in stream[30:30 + args.count]:
+            before = len(bench.received)
+            bench.publish(message)
+            if not bench.wait_for(lambda: len(bench.received) > before, timeout=30):
+                raise SystemExit('no prediction within 30 s')
+            bench.spin(0.005)
+        latency = np.array([r[1] for r in bench.received]) * 1e3
+        compute = np.array([r[2] for r in bench.received]) * 1e3
+        results['latency_ms'] = {'p50': float(np.median(latency)), 'p99': float(np.quantile(latency, 0.99)),
+                                 'max': float(latency.max()), 'count': int(len(latency))}
+        results['node_compute_time_ms'] = {'p50': float(np.median(compute)), 'p99': float(np.quantile(compute, 0.99))}
+
+        # 2. the highest rate with every scene predicted
+        offset = 30 + args.count
+        sustained = 0.0
+        rates = {}
+        for rate in RATES:
+            count = max(3, int(rate * args.rate_seconds))
+            batch = restamped((scenes * (count // len(scenes) + 1))[:count], offset)
+            offset += count + 100  # a gap: the predictor starts a fresh history, as after a jump
+            bench.received.clear()
+            started = time.perf_counter()
+            for i, message in enumerate(batch):
+                bench.spin(max(0.0, started + i / rate - time.perf_counter()))
+                bench.publish(message)
+            bench.spin(1.0 + results['latency_ms']['max'] / 1e3)
+            stamps = {m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in batch}
+            predicted = len(stamps & {r[0] for r in bench.received})
+            rates[rate] = {'scenes': count, 'predicted': predicted,
+                           'latency_ms_p99': float(np.quantile([r[1] for r in bench.received], 0.99) * 1e3)
+                           if bench.received else float('nan')}
+            if predicted == count:
+                sustained = rate
+            else:
+                break
+        results['rates'] = rates
+        results['max_rate_without_drops_hz'] = sustained
+
+        # 3. overload: ten times the sustained rate (at least 100 Hz) for 10 s
+        overload = max(100.0, 10.0 * max(sustained, 1.0))
+        rss_before = rss_mib(predictor.pid)
+        count = int(overload * 10)
+        batch = restamped((scenes * (count // len(scenes) + 1))[:count], offset)
+        bench.received.clear()
+        started = time.perf_counter()
+        for i, message in enumerate(batch):
+            bench.spin(max(0.0, started + i / overload - time.perf_counter()))
+            bench.publish(message)
+        bench.spin(2.0)
+        rss_after = rss_mib(predictor.pid)
+        over = np.array([r[1] for r in bench.received]) * 1e3
+        results['overload'] = {'rate_hz': overload, 'scenes': count, 'predicted': len(bench.received),
+                               'latency_ms_p50': float(np.median(over)) if len(over) else float('nan'),
+                               'latency_ms_p99': float(np.quantile(over, 0.99)) if len(over) else float('nan'),
+                               'rss_mib_before': rss_before, 'rss_mib_after': rss_after,
+                               'dropped_reported': bench.diagnostics.get('scenes_dropped', '')}
+    finally:
+        if bench is not None:
+            bench.node.destroy_node()
+            bench.rclpy.try_shutdown()
+        predictor.send_signal(signal.SIGINT)
+        try:
+            predictor.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            predictor.kill()
+        log.close()
+
+    if args.json:
+        print(json.dumps(results, indent=1))
+        return 0
+    lat, core_ms, node_ms = results['latency_ms'], results['core_predict_ms'], results['node_compute_time_ms']
+    print(f'predictor {checkpoint.name}: {args.vehicles} vehicles x {args.samples} samples x '
+          f'{args.horizon_steps * 0.1:g} s, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}')
+    print(f'end-to-end latency (scene published -> prediction received), {lat["count"]} scenes: '
+          f'p50 {lat["p50"]:.1f} ms, p99 {lat["p99"]:.1f} ms, max {lat["max"]:.1f} ms')
+    print(f'  target p99 <= {TARGET_P99_MS:g} ms: p99 / target = {lat["p99"] / TARGET_P99_MS:.2f}'
+          f' ({"met" if lat["p99"] <= TARGET_P99_MS else "NOT met"})')
+    print(f'  the node\'s compute_time p50 {node_ms["p50"]:.1f} ms; the core\'s predict() alone p50 '
+          f'{core_ms["p50"]:.1f} ms, p99 {core_ms["p99"]:.1f} ms (DDS and the node add '
+          f'{lat["p50"] - core_ms["p50"]:.1f} ms at p50, end-to-end / core = {lat["p50"] / core_ms["p50"]:.2f})')
+    for rate, row in results['rates'].items():
+        print(f'  {rate:6.1f} Hz: {row["predicted"]}/{row["scenes"]} scenes predicted, '
+              f'latency p99 {row["latency_ms_p99"]:.1f} ms')
+    print(f'highest scene rate without dropping: {results["max_rate_without_drops_hz"]:g} Hz '
+          f'({results["max_rate_without_drops_hz"] / 10.0:.2f} x the simulator\'s 10 Hz)')
+    o = results['overload']
+    print(f'overload {o["rate_hz"]:g} Hz for 10 s: {o["predicted"]}/{o["scenes"]} scenes predicted (the newest each '
+          f'time), latency p50 {o["latency_ms_p50"]:.1f} ms, p99 {o["latency_ms_p99"]:.1f} ms; predictor RSS '
+          f'{o["rss_mib_before"]:.0f} -> {o["rss_mib_after"]:.0f} MiB '
+          f'({o["rss_mib_after"] / o["rss_mib_before"]:.2f}x); dropped as stale (diagnostics): {o["dropped_reported"]}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
