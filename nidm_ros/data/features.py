@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import EpisodeLog
-from nidm_ros.sim.world import MERGING, NO_VEHICLE, Neighbours, TrafficState
+from nidm_ros.sim.world import MERGING, NO_VEHICLE, Neighbours, TrafficState, gather
 
 TRACK_CHANNELS = (
     'ego_position', 'ego_speed', 'ego_accel', 'ego_prev_accel', 'ego_lateral', 'ego_length',
@@ -157,17 +157,17 @@ def state_channels(state: TrafficState, drivers: Drivers, neighbours: Neighbours
         safe = np.maximum(index, 0)
 
         def at(values):
-            return np.where(exists, np.take_along_axis(values, safe, axis=1), 0.0)
+            return np.where(exists, gather(values, safe), 0.0)
 
         out[..., CH[f'{role}_exists']] = exists
         out[..., CH[f'{role}_position']] = at(state.position)
         out[..., CH[f'{role}_speed']] = at(state.speed)
         out[..., CH[f'{role}_prev_accel']] = at(prev_accel)
         out[..., CH[f'{role}_length']] = at(drivers.length)
-    out[..., CH['merger_lateral']] = np.where(neighbours.merger != NO_VEHICLE, np.take_along_axis(
-        state.lateral, np.maximum(neighbours.merger, 0), axis=1), 0.0)
-    out[..., CH['merger_merging']] = np.where(neighbours.merger != NO_VEHICLE, np.take_along_axis(
-        state.merge_state, np.maximum(neighbours.merger, 0), axis=1) == MERGING, 0.0)
+    merger = np.maximum(neighbours.merger, 0)
+    out[..., CH['merger_lateral']] = np.where(neighbours.merger != NO_VEHICLE, gather(state.lateral, merger), 0.0)
+    out[..., CH['merger_merging']] = np.where(neighbours.merger != NO_VEHICLE,
+                                              gather(state.merge_state, merger) == MERGING, 0.0)
     return out
 
 

@@ -98,6 +98,17 @@ def initial_state(position: FloatArray, speed: FloatArray, drivers: Drivers,
     )
 
 
+def gather(values: NDArray, index: IntArray) -> NDArray:
+    """
+    values[e, index[e, j]] for every e, j: np.take_along_axis(values, index, axis=1) for 2-D arrays,
+    in one C call (the rollouts call this thousands of times on small arrays).
+
+    :param values: (E, V).
+    :param index: (E, J) valid column indices.
+    """
+    return np.take(values, np.arange(values.shape[0])[:, None] * values.shape[1] + index)
+
+
 def _nearest(distance: FloatArray, candidate: BoolArray) -> IntArray:
     """Index of the candidate j with the smallest distance[..., i, j], or NO_VEHICLE."""
     index = np.where(candidate, distance, np.inf).argmin(axis=-1)
@@ -142,7 +153,7 @@ def find_neighbours(state: TrafficState, drivers: Drivers, config: SimConfig) ->
     n_episodes, n_vehicles = x.shape
     # 1. neighbours, from the vehicles sorted by position: per lane, the next and previous rank
     order = np.argsort(x, axis=1, kind='stable')  # (E, V): rank -> slot
-    lane = np.take_along_axis(np.where(exists, state.lane, -1), order, axis=1)  # (E, V) by rank
+    lane = gather(np.where(exists, state.lane, -1), order)  # (E, V) by rank
     rank = np.arange(n_vehicles)
     found = {}
     for name, code in (('main', MAIN_LANE), ('ramp', RAMP_LANE)):
@@ -152,7 +163,7 @@ def find_neighbours(state: TrafficState, drivers: Drivers, config: SimConfig) ->
         ahead_rank = np.concatenate([after[:, 1:], np.full((n_episodes, 1), n_vehicles)], axis=1)
         behind_rank = np.concatenate([np.full((n_episodes, 1), -1), before[:, :-1]], axis=1)
         for role, r, none in (('leader', ahead_rank, n_vehicles), ('follower', behind_rank, -1)):
-            slot = np.where(r == none, NO_VEHICLE, np.take_along_axis(order, np.clip(r, 0, n_vehicles - 1), 1))
+            slot = np.where(r == none, NO_VEHICLE, gather(order, np.clip(r, 0, n_vehicles - 1)))
             by_slot = np.empty_like(slot)
             np.put_along_axis(by_slot, order, slot, axis=1)  # rank order -> slot order
             found[f'{role}_{name}'] = by_slot
@@ -167,16 +178,16 @@ def find_neighbours(state: TrafficState, drivers: Drivers, config: SimConfig) ->
     merger = np.full(x.shape, NO_VEHICLE)
     if n_side:
         side = np.argsort(~merge_side, axis=1, kind='stable')[:, :n_side]  # (E, R) merge-side slots first
-        side_ok = np.take_along_axis(merge_side, side, 1)[:, None, :]  # (E, 1, R)
-        x_side = np.take_along_axis(x, side, 1)[:, None, :]
-        x_leader = np.where(leader_main != NO_VEHICLE, np.take_along_axis(x, np.maximum(leader_main, 0), 1),
+        side_ok = gather(merge_side, side)[:, None, :]  # (E, 1, R)
+        x_side = gather(x, side)[:, None, :]
+        x_leader = np.where(leader_main != NO_VEHICLE, gather(x, np.maximum(leader_main, 0)),
                             np.inf)[:, :, None]
         dx = x_side - x[:, :, None]  # (E, V, R)
         candidate = (side_ok & (side[:, None, :] != rank[None, :, None])
                      & ((x_side < x_leader) | (side[:, None, :] == leader_main[:, :, None]))
                      & ((x[:, :, None] < config.road.ramp_end) | (dx > 0.0)))
         nearest = _nearest(np.abs(dx), candidate)  # (E, V) index into side
-        merger = np.where(nearest == NO_VEHICLE, NO_VEHICLE, np.take_along_axis(side, np.maximum(nearest, 0), 1))
+        merger = np.where(nearest == NO_VEHICLE, NO_VEHICLE, gather(side, np.maximum(nearest, 0)))
         merger = np.where(in_main, merger, NO_VEHICLE)
     return Neighbours(leader, leader_main, leader_ramp, found['follower_main'], found['follower_ramp'], merger)
 
