@@ -152,3 +152,24 @@ def test_shipped_models_are_found_in_the_source_tree_or_an_override(tmp_path, mo
         resolve_checkpoint('nidm', str(tmp_path / 'missing.pt'))
     monkeypatch.delenv('NIDM_MODELS')
     assert shipped_model_path('nidm').name == 'nidm.pt'  # the shipped model, in models/ of the checkout
+
+
+def test_launch_file_starts_the_package_executables_with_their_parameters():
+    """launch_ros is not installable here: check the file's structure instead of running it."""
+    import ast
+    from pathlib import Path
+
+    from nidm_ros.nodes.evaluator import EvaluatorOptions
+    from nidm_ros.nodes.simulator import SimulatorOptions
+
+    root = Path(__file__).resolve().parents[2]
+    tree = ast.parse((root / 'launch' / 'pipeline_launch.py').read_text())
+    nodes = [call for call in ast.walk(tree) if isinstance(call, ast.Call) and getattr(call.func, 'id', '') == 'Node']
+    executables = {kw.value.value for call in nodes for kw in call.keywords if kw.arg == 'executable'}
+    assert executables == {'simulator', 'predictor', 'evaluator'}
+    assert all((root / 'bin' / name).is_file() for name in executables)
+    names = {key.value for call in nodes for kw in call.keywords if kw.arg == 'parameters'
+             for d in kw.value.elts for key in d.keys}
+    known = set(SimulatorOptions.__dataclass_fields__) | set(EvaluatorOptions.__dataclass_fields__) | set(
+        PredictorConfig.__dataclass_fields__) | {'steps'}
+    assert names <= known, names - known

@@ -1,0 +1,69 @@
+"""
+The prediction pipeline on a full ROS 2 Jazzy install: simulator, predictor and (optionally) the
+evaluator recording a bag; the launch ends when the simulator has run its episodes, which stops
+the evaluator with SIGINT so it closes the bag with everything it received.
+
+  ros2 launch nidm_ros pipeline_launch.py
+  ros2 launch nidm_ros pipeline_launch.py episodes:=5 real_time_factor:=5.0 model:=cvae bag:=recordings/run1
+  ros2 launch nidm_ros pipeline_launch.py record:=false episodes:=0      # endless, no recording
+
+Discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless
+discovery_range:=SUBNET is given.
+"""
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler, SetEnvironmentVariable
+from launch.conditions import IfCondition
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+
+ARGUMENTS = {
+    'episodes': ('3', 'episodes to simulate (0: until stopped)'),
+    'steps': ('200', 'steps per episode (0.1 s each)'),
+    'seed': ('0', 'simulator seed'),
+    'real_time_factor': ('1.0', 'simulated seconds per wall-clock second (0: as fast as possible)'),
+    'model': ('nidm', 'shipped model of the predictor: nidm, cvae, mlp, lstm, latent_mlp'),
+    'checkpoint': ('', 'checkpoint file instead of the shipped model'),
+    'samples': ('20', 'K, sampled futures per vehicle'),
+    'horizon_steps': ('50', 'H, predicted steps (5 s)'),
+    'record': ('true', 'run the evaluator'),
+    'bag': ('', "the evaluator's bag folder ('': recordings/run_<date>_<time>)"),
+    'discovery_range': ('LOCALHOST', 'ROS_AUTOMATIC_DISCOVERY_RANGE of the nodes'),
+}
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Simulator, predictor and evaluator, with the launch arguments above."""
+    def argument(name):
+        return LaunchConfiguration(name)
+
+    def text(name):  # a string parameter, also when empty (plain YAML would make '' None)
+        return ParameterValue(LaunchConfiguration(name), value_type=str)
+
+    simulator = Node(
+        package='nidm_ros', executable='simulator', name='simulator', output='screen',
+        parameters=[{'episodes': argument('episodes'), 'steps': argument('steps'), 'seed': argument('seed'),
+                     'real_time_factor': argument('real_time_factor'), 'wait_for_subscribers': 1,
+                     'on_finish': 'exit'}])
+    predictor = Node(
+        package='nidm_ros', executable='predictor', name='predictor', output='screen',
+        parameters=[{'model': text('model'), 'checkpoint': text('checkpoint'),
+                     'samples': argument('samples'), 'horizon_steps': argument('horizon_steps')}])
+    evaluator = Node(
+        package='nidm_ros', executable='evaluator', name='evaluator', output='screen',
+        condition=IfCondition(argument('record')),
+        parameters=[{'output': text('bag')}])
+    return LaunchDescription([
+        *[DeclareLaunchArgument(name, default_value=default, description=text)
+          for name, (default, text) in ARGUMENTS.items()],
+        SetEnvironmentVariable('ROS_AUTOMATIC_DISCOVERY_RANGE', argument('discovery_range')),
+        evaluator,
+        predictor,
+        simulator,
+        # the simulator exits after its last episode: end the launch (SIGINT to the others)
+        RegisterEventHandler(OnProcessExit(target_action=simulator,
+                                           on_exit=[EmitEvent(event=Shutdown(reason='simulation finished'))])),
+    ])
