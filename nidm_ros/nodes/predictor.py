@@ -26,14 +26,11 @@ Examples:
 
 from __future__ import annotations
 
-import re
 import sys
 import threading
 import time
-from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -41,14 +38,11 @@ from rclpy.node import Node
 from nidm_ros.nodes import topics
 from nidm_ros.nodes.conversions import (diagnostic_status, markers_message, plan_from_message, prediction_message,
                                         scene_from_message)
+from nidm_ros.nodes.diagnostics import PredictorStatistics
 from nidm_ros.nodes.model_files import resolve_checkpoint
 from nidm_ros.nodes.params import declare_config
 from nidm_ros.prediction.service import PredictorConfig, ScenePredictor, check_plan
 from nidm_ros.sim.config import ConfigError
-
-NUMBER = re.compile(r'-?\d+(?:\.\d+)?(?:e[-+]?\d+)?')
-"""Numbers in a reason, replaced by N to count reasons by kind."""
-
 
 @dataclass(frozen=True)
 class PredictorOptions:
@@ -64,34 +58,6 @@ class PredictorOptions:
     """torch intra-op threads of the model (1 is fastest for a scene's small batches)."""
     frame_id: str = ''
     """frame_id of the outputs; '' keeps the scene's."""
-
-
-@dataclass
-class PredictorStatistics:
-    """What the node counts for /diagnostics (totals, and the latencies of the last period)."""
-
-    received: int = 0
-    predicted: int = 0
-    dropped: int = 0
-    """Scenes never predicted because a newer one arrived first (stale)."""
-    rejected: int = 0
-    """Vehicles left out of their scene."""
-    rejections: Counter = field(default_factory=Counter)
-    """Reason (numbers as N) -> vehicles."""
-    last_rejection: str = ''
-    resets: Counter = field(default_factory=Counter)
-    """History resets by reason (numbers as N)."""
-    last_reset: str = ''
-    plans: int = 0
-    plans_rejected: int = 0
-    last_plan_problem: str = ''
-    errors: int = 0
-    last_error: str = ''
-    latencies: deque = field(default_factory=lambda: deque(maxlen=1000))
-    """Receipt-to-publication seconds of recent predictions."""
-    period_dropped: int = 0
-    period_rejected: int = 0
-    period_errors: int = 0
 
 
 class PredictorNode(Node):
@@ -110,7 +76,6 @@ class PredictorNode(Node):
         """Guards the core's histories, the newest scene and the statistics."""
         self._wake = threading.Condition(self._lock)
         self._newest = None  # (header, receipt perf_counter, plan) of the newest scene not yet predicted
-        self._unpredicted = 0
         self._plan = None
         self._stop = threading.Event()
 
@@ -138,48 +103,26 @@ class PredictorNode(Node):
             self._error(f'scene not convertible: {error}')
             return
         with self._lock:
-            s = self.statistics
-            s.received += 1
             try:
                 report = self.core.update(scene)
             except Exception as error:  # noqa: BLE001 - the node must survive any input
                 self._error(f'scene e{scene.episode} s{scene.step} not usable: {type(error).__name__}: {error}')
                 return
-            for vehicle_id, reason in report.rejected.items():
-                s.rejections[NUMBER.sub('N', reason)] += 1
-                s.last_rejection = f'episode {scene.episode} step {scene.step}: vehicle {vehicle_id}: {reason}'
-            s.rejected += len(report.rejected)
-            s.period_rejected += len(report.rejected)
-            if report.reset:
-                s.resets[NUMBER.sub('N', report.reset)] += 1
-                s.last_reset = f'episode {scene.episode} step {scene.step}: {report.reset}'
-            if self._unpredicted:
-                s.dropped += 1
-                s.period_dropped += 1
-            self._unpredicted += 1
+            self.statistics.scene(scene.episode, scene.step, report, stale=self._newest is not None)
             self._newest = (message.header, received, self._plan)
             self._wake.notify()
 
     def _on_plan(self, message) -> None:
         plan = plan_from_message(message)
+        problem = check_plan(plan) if len(plan.time_from_start) else ''
         with self._lock:
-            self.statistics.plans += 1
-            if len(plan.time_from_start) == 0:
-                self._plan = None  # a plan without points withdraws the previous one
-                return
-            problem = check_plan(plan)
-            if problem:
-                self.statistics.plans_rejected += 1
-                self.statistics.last_plan_problem = f'plan of vehicle {plan.vehicle_id}: {problem}'
-                self._plan = None
-            else:
-                self._plan = plan
+            self.statistics.plan(f'plan of vehicle {plan.vehicle_id}: {problem}' if problem else '')
+            # a plan without points withdraws the previous one; a bad plan is not used
+            self._plan = plan if len(plan.time_from_start) and not problem else None
 
     def _error(self, text: str) -> None:
         with self._lock:
-            self.statistics.errors += 1
-            self.statistics.period_errors += 1
-            self.statistics.last_error = text
+            self.statistics.error(text)
         self.get_logger().warn(text, throttle_duration_sec=5.0)
 
     # -- prediction (worker thread) -------------------------------------------------------------
@@ -192,7 +135,7 @@ class PredictorNode(Node):
                     return
                 header, received, plan = self._newest
                 core = self.core.snapshot()  # the newest scene and its histories, as of now
-                self._newest, self._unpredicted = None, 0
+                self._newest = None
             try:
                 forecast = core.predict(plan)
                 if self.options.frame_id:
@@ -201,8 +144,7 @@ class PredictorNode(Node):
                 message.compute_time = time.perf_counter() - received
                 self._predictions.publish(message)
                 with self._lock:
-                    self.statistics.predicted += 1
-                    self.statistics.latencies.append(message.compute_time)
+                    self.statistics.prediction(message.compute_time)
                 if self._markers.get_subscription_count() > 0:
                     self._markers.publish(markers_message(forecast, header, self.options.marker_samples,
                                                           self.options.marker_stride))
@@ -213,40 +155,13 @@ class PredictorNode(Node):
 
     # -- diagnostics ---------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticStatus
-
         with self._lock:
-            s = self.statistics
-            latencies = np.asarray(s.latencies, np.float64) * 1000.0
-            problems = []
-            if s.period_errors:
-                problems.append(f'{s.period_errors} errors: {s.last_error}')
-            if s.period_rejected:
-                problems.append(f'{s.period_rejected} vehicles rejected: {s.last_rejection}')
-            if s.period_dropped:
-                problems.append(f'{s.period_dropped} stale scenes dropped')
-            level = DiagnosticStatus.ERROR if s.period_errors else DiagnosticStatus.WARN if problems \
-                else DiagnosticStatus.OK
-            values = [
+            level, text, values = self.statistics.status([
                 ('model', self.core.model_name), ('model_version', self.core.model_version),
                 ('checkpoint', self.checkpoint), ('samples', self.config.samples),
                 ('horizon_steps', self.config.horizon_steps),
-                ('scenes_received', s.received), ('scenes_predicted', s.predicted), ('scenes_dropped', s.dropped),
-                ('latency_ms_p50', _quantile(latencies, 0.5)), ('latency_ms_p99', _quantile(latencies, 0.99)),
-                ('latency_ms_max', _quantile(latencies, 1.0)),
-                ('vehicles_rejected', s.rejected),
-                ('rejections', '; '.join(f'{reason}: {n}' for reason, n in s.rejections.most_common())),
-                ('last_rejection', s.last_rejection),
-                ('history_resets', sum(s.resets.values())),
-                ('resets', '; '.join(f'{reason}: {n}' for reason, n in s.resets.most_common())),
-                ('last_reset', s.last_reset),
-                ('short_histories', ' '.join(str(i) for i in self.core.short_histories())),
-                ('plans_received', s.plans), ('plans_rejected', s.plans_rejected),
-                ('last_plan_problem', s.last_plan_problem),
-                ('errors', s.errors), ('last_error', s.last_error),
-            ]
-            s.period_dropped = s.period_rejected = s.period_errors = 0
-        status = diagnostic_status(f'{self.get_name()}: prediction', level, '; '.join(problems) or 'ok', values,
+                ('short_histories', ' '.join(str(i) for i in self.core.short_histories()))])
+        status = diagnostic_status(f'{self.get_name()}: prediction', level, text, values,
                                    hardware_id=self.core.model_name)
         array = self._DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
@@ -259,10 +174,6 @@ class PredictorNode(Node):
             self._wake.notify_all()
         self._worker.join(timeout=5.0)
         super().destroy_node()
-
-
-def _quantile(values: np.ndarray, q: float) -> str:
-    return f'{np.quantile(values, q):.1f}' if len(values) else ''
 
 
 def main(args: list[str] | None = None) -> int:

@@ -173,3 +173,24 @@ def test_launch_file_starts_the_package_executables_with_their_parameters():
     known = set(SimulatorOptions.__dataclass_fields__) | set(EvaluatorOptions.__dataclass_fields__) | set(
         PredictorConfig.__dataclass_fields__) | {'steps'}
     assert names <= known, names - known
+
+
+def test_predictor_statistics_count_reasons_by_kind_and_levels():
+    from nidm_ros.nodes.diagnostics import ERROR, OK, WARN, PredictorStatistics
+    from nidm_ros.prediction.service import InputReport
+
+    s = PredictorStatistics()
+    s.scene(0, 1, InputReport(accepted=3), stale=False)
+    s.prediction(0.02)
+    level, text, values = s.status([('model', 'nidm')])
+    assert (level, text) == (OK, 'ok') and dict(values)['model'] == 'nidm'
+    s.scene(0, 2, InputReport(rejected={4: 'negative speed -3 m/s', 5: 'negative speed -1.5 m/s'},
+                              reset='time jumped by 3.000 s'), stale=True)
+    level, text, values = s.status([])
+    values = dict(values)
+    assert level == WARN and '2 vehicles rejected' in text and '1 stale scenes dropped' in text
+    assert values['rejections'] == 'negative speed N m/s: 2' and values['resets'] == 'time jumped by N s: 1'
+    assert values['scenes_dropped'] == 1 and values['latency_ms_p50'] == '20.0'
+    s.error('prediction failed: boom')
+    assert s.status([])[0] == ERROR
+    assert s.status([])[0] == OK  # a new period

@@ -1,0 +1,125 @@
+"""
+What the predictor node counts for /diagnostics, as plain data (no rclpy): scenes received,
+predicted and dropped, latencies, rejected vehicles and plans by reason, history resets, errors.
+"""
+
+from __future__ import annotations
+
+import re
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+NUMBER = re.compile(r'-?\d+(?:\.\d+)?(?:e[-+]?\d+)?')
+"""Numbers in a reason, replaced by N to count reasons by kind."""
+OK, WARN, ERROR = 0, 1, 2
+"""diagnostic_msgs/DiagnosticStatus levels."""
+
+
+def reason_kind(reason: str) -> str:
+    """A reason with its numbers replaced by N ('negative speed -3 m/s' -> 'negative speed N m/s')."""
+    return NUMBER.sub('N', reason)
+
+
+@dataclass
+class PredictorStatistics:
+    """Totals since the start, and what happened in the current diagnostics period."""
+
+    received: int = 0
+    predicted: int = 0
+    dropped: int = 0
+    """Scenes never predicted because a newer one arrived first (stale)."""
+    rejected: int = 0
+    """Vehicles left out of their scene."""
+    rejections: Counter = field(default_factory=Counter)
+    last_rejection: str = ''
+    resets: Counter = field(default_factory=Counter)
+    last_reset: str = ''
+    plans: int = 0
+    plans_rejected: int = 0
+    last_plan_problem: str = ''
+    errors: int = 0
+    last_error: str = ''
+    latencies: deque = field(default_factory=lambda: deque(maxlen=1000))
+    """Receipt-to-publication seconds of the last 1000 predictions."""
+    period: Counter = field(default_factory=Counter)
+    """dropped / rejected / errors in the current period."""
+
+    def scene(self, episode: int, step: int, report: Any, stale: bool) -> None:
+        """
+        Count one scene.
+
+        :param report: the core's InputReport (rejected: id -> reason, reset: reason or '').
+        :param stale: whether the previous scene was still waiting to be predicted (it is dropped).
+        """
+        self.received += 1
+        for vehicle_id, reason in report.rejected.items():
+            self.rejections[reason_kind(reason)] += 1
+            self.last_rejection = f'episode {episode} step {step}: vehicle {vehicle_id}: {reason}'
+        self.rejected += len(report.rejected)
+        self.period['rejected'] += len(report.rejected)
+        if report.reset:
+            self.resets[reason_kind(report.reset)] += 1
+            self.last_reset = f'episode {episode} step {step}: {report.reset}'
+        if stale:
+            self.dropped += 1
+            self.period['dropped'] += 1
+
+    def prediction(self, latency: float) -> None:
+        """Count one published prediction [s from scene receipt]."""
+        self.predicted += 1
+        self.latencies.append(latency)
+
+    def plan(self, problem: str) -> None:
+        """Count one merge plan ('' if it was usable)."""
+        self.plans += 1
+        if problem:
+            self.plans_rejected += 1
+            self.last_plan_problem = problem
+
+    def error(self, text: str) -> None:
+        self.errors += 1
+        self.period['errors'] += 1
+        self.last_error = text
+
+    def status(self, extra: list[tuple[str, Any]]) -> tuple[int, str, list[tuple[str, Any]]]:
+        """
+        The level, message and key-value pairs of the period that ends now (and start the next).
+
+        :param extra: pairs put first (model, checkpoint, ...).
+        """
+        latencies = np.asarray(self.latencies, np.float64) * 1000.0
+        problems = []
+        if self.period['errors']:
+            problems.append(f'{self.period["errors"]} errors: {self.last_error}')
+        if self.period['rejected']:
+            problems.append(f'{self.period["rejected"]} vehicles rejected: {self.last_rejection}')
+        if self.period['dropped']:
+            problems.append(f'{self.period["dropped"]} stale scenes dropped')
+        level = ERROR if self.period['errors'] else WARN if problems else OK
+        values = list(extra) + [
+            ('scenes_received', self.received), ('scenes_predicted', self.predicted),
+            ('scenes_dropped', self.dropped),
+            ('latency_ms_p50', _quantile(latencies, 0.5)), ('latency_ms_p99', _quantile(latencies, 0.99)),
+            ('latency_ms_max', _quantile(latencies, 1.0)),
+            ('vehicles_rejected', self.rejected),
+            ('rejections', '; '.join(f'{reason}: {n}' for reason, n in self.rejections.most_common())),
+            ('last_rejection', self.last_rejection),
+            ('history_resets', sum(self.resets.values())),
+            ('resets', '; '.join(f'{reason}: {n}' for reason, n in self.resets.most_common())),
+            ('last_reset', self.last_reset),
+            ('plans_received', self.plans), ('plans_rejected', self.plans_rejected),
+            ('last_plan_problem', self.last_plan_problem),
+            ('errors', self.errors), ('last_error', self.last_error),
+        ]
+        self.period.clear()
+        return level, '; '.join(problems) or 'ok', values
+
+
+def _quantile(values: np.ndarray, q: float) -> str:
+    return f'{np.quantile(values, q):.1f}' if len(values) else ''
+
+
+__all__ = ['ERROR', 'OK', 'PredictorStatistics', 'WARN', 'reason_kind']
