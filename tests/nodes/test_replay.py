@@ -50,7 +50,10 @@ def test_replayed_scenes_are_predicted(tmp_path, scenes, checkpoint, start_node,
                 out.write(topics.SCENE, serialize_message(message), log_time_ns=stamp_ns(message))
     else:
         write_ros2_bag_record_style(bag, scenes)
+    from visualization_msgs.msg import Marker, MarkerArray
+
     predictions = probe.subscribe(topics.PREDICTIONS, PredictionArray, topics.prediction_qos())
+    markers = probe.subscribe(topics.MARKERS, MarkerArray, topics.prediction_qos())
     predictor = start_node('predictor', checkpoint=str(checkpoint), samples=5, horizon_steps=20)
     predictor.wait_for_output('-> /nidm/predictions')
     replay = start_node('replay', bag=str(bag), rate=2.0, wait_for_subscribers=1, exclude_topics=['/chatter'])
@@ -66,6 +69,9 @@ def test_replayed_scenes_are_predicted(tmp_path, scenes, checkpoint, start_node,
     for p in predictions:
         assert stamp_ns(p) == stamp_ns(by_step[p.step])  # the replayed scene's own stamp
         assert {v.vehicle_id for v in p.predictions} == {v.id for v in by_step[p.step].vehicles}
+    assert markers, 'sampled paths for RViz while someone subscribes'
+    strips = [m for m in markers[-1].markers if m.type == Marker.LINE_STRIP]
+    assert strips and all(len(m.points) >= 2 and m.header.frame_id == 'map' for m in strips)
 
 
 def test_topic_filter_and_types_of_other_packages(tmp_path, scenes, start_node, probe):

@@ -30,18 +30,26 @@ def publish_scenes(probe, evaluator, scenes):
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_every_received_message_is_in_the_closed_bag(tmp_path, start_node, probe, sig):
+    from nidm_msgs.msg import PredictionArray
+
     bag = tmp_path / 'bag'
     evaluator = start_node('evaluator', output=str(bag))
     evaluator.wait_for_output('recording /nidm/ground_truth')
+    # a second predictor's topic is recorded too: found by its type
+    other = probe.publisher('/nidm/cvae/predictions', PredictionArray, topics.reliable(10))
+    probe.spin_until(lambda: other.get_subscription_count() > 0, timeout=30, what='the evaluator finding the topic')
+    for step in range(5):
+        other.publish(PredictionArray(model_name='cvae', step=step))
     scenes = simulator_scenes(episodes=2, steps=COUNT // 2)
     publish_scenes(probe, evaluator, scenes)
     assert evaluator.stop(sig) == 0, evaluator.output
-    assert f'{2 * COUNT} messages (/nidm/scene: {COUNT}, /nidm/ground_truth: {COUNT})' in evaluator.output
+    assert f'{2 * COUNT + 5} messages (' in evaluator.output
     reader = BagReader(bag)
     assert reader.complete and not reader.truncated
-    assert reader.expected_message_count == reader.message_count == 2 * COUNT
-    assert {name: t.message_count for name, t in reader.topics.items()} == {topics.SCENE: COUNT,
-                                                                            topics.GROUND_TRUTH: COUNT}
+    assert reader.expected_message_count == reader.message_count == 2 * COUNT + 5
+    assert {name: t.message_count for name, t in reader.topics.items()} == {
+        topics.SCENE: COUNT, topics.GROUND_TRUTH: COUNT, '/nidm/cvae/predictions': 5}
+    assert reader.topics['/nidm/cvae/predictions'].type_name == topics.PREDICTIONS_TYPE
 
 
 def test_after_sigkill_the_bag_reads_up_to_its_last_chunk_and_analyze_says_it_was_cut(tmp_path, start_node, probe,
