@@ -119,7 +119,8 @@ class Bench:
     def spin(self, seconds: float) -> None:
         deadline = time.perf_counter() + seconds
         while time.perf_counter() < deadline:
-            self.rclpy.spin_once(self.node, timeout_sec=max(0.0, min(0.005, deadline - time.perf_counter())))
+            # the wait wakes on arrival, so a long timeout adds no latency (and no busy polling next to the node)
+            self.rclpy.spin_once(self.node, timeout_sec=max(0.0, min(0.05, deadline - time.perf_counter())))
 
     def publish(self, message) -> None:
         stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
@@ -131,7 +132,7 @@ class Bench:
         while not condition():
             if time.perf_counter() > deadline:
                 return False
-            self.rclpy.spin_once(self.node, timeout_sec=0.002)
+            self.rclpy.spin_once(self.node, timeout_sec=0.05)
         return True
 
 
