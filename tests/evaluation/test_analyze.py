@@ -132,3 +132,13 @@ def test_no_bag_or_no_scenes_is_a_clear_error(tmp_path, capsys):
         writer.add_topic('/other', 'std_msgs/msg/String')
     assert main(['analyze', str(empty)]) == 2
     assert 'no nidm_msgs/msg/TrafficScene messages' in capsys.readouterr().err
+
+
+def test_the_shipped_sample_recording_analyses(tmp_path, capsys):
+    from pathlib import Path
+
+    sample = Path(__file__).resolve().parents[2] / 'recordings' / 'sample'
+    assert main(['analyze', str(sample), '--no-plots', '--out', str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert '600 scenes in 3 episodes, 600 ground truths' in printed and 'WARNING' not in printed
+    assert 'RWSE at 5 s: position' in printed and 'nidm' in printed
