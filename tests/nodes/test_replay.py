@@ -50,6 +50,7 @@ def test_replayed_scenes_are_predicted(tmp_path, scenes, checkpoint, start_node,
                 out.write(topics.SCENE, serialize_message(message), log_time_ns=stamp_ns(message))
     else:
         write_ros2_bag_record_style(bag, scenes)
+        bag = next(bag.glob('*.mcap'))  # a bare .mcap file plays too (no metadata.yaml needed)
     from visualization_msgs.msg import Marker, MarkerArray
 
     predictions = probe.subscribe(topics.PREDICTIONS, PredictionArray, topics.prediction_qos())
