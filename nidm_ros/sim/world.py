@@ -339,9 +339,19 @@ def footprints_overlap(position: FloatArray, lateral: FloatArray, length: FloatA
     :param width: footprint width of every vehicle [m].
     :return: (..., vehicles) True where the vehicle collides with at least one other.
     """
-    n = position.shape[-1]
-    long_overlap = np.abs(position[..., None, :] - position[..., :, None]) < 0.5 * (
-        length[..., None, :] + length[..., :, None])
-    lat_overlap = np.abs(lateral[..., None, :] - lateral[..., :, None]) < width
-    pair = long_overlap & lat_overlap & exists[..., None, :] & exists[..., :, None] & ~np.eye(n, dtype=bool)
-    return pair.any(axis=-1)
+    shape, n = position.shape, position.shape[-1]
+    position, lateral = position.reshape(-1, n), lateral.reshape(-1, n)
+    length, exists = np.broadcast_to(length, shape).reshape(-1, n), np.broadcast_to(exists, shape).reshape(-1, n)
+    # screen: two vehicles can overlap only if some neighbouring pair in position order is closer
+    # than the longest vehicle; only those rows get the pairwise test
+    spread = np.where(exists, position, -1e9 * (1.0 + np.arange(n)))
+    close = (np.diff(np.sort(spread, axis=1), axis=1) < length.max(initial=0.0)).any(axis=1)
+    collided = np.zeros(position.shape, dtype=bool)
+    rows = np.nonzero(close)[0]
+    if len(rows):
+        x, y, ln, ex = position[rows], lateral[rows], length[rows], exists[rows]
+        long_overlap = np.abs(x[:, None, :] - x[:, :, None]) < 0.5 * (ln[:, None, :] + ln[:, :, None])
+        lat_overlap = np.abs(y[:, None, :] - y[:, :, None]) < width
+        pair = long_overlap & lat_overlap & ex[:, None, :] & ex[:, :, None] & ~np.eye(n, dtype=bool)
+        collided[rows] = pair.any(axis=-1)
+    return collided.reshape(shape)

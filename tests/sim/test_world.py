@@ -64,3 +64,16 @@ def test_several_ramp_vehicles_by_configuration():
     assert (log.drivers.starts_on_ramp.sum(axis=1) == 2).all()
     assert not log.collision.any()
     assert log.merge_decision.sum() > 100
+
+
+def test_overlapping_footprints_are_collisions_and_side_by_side_lanes_are_not():
+    from nidm_ros.sim import footprints_overlap
+    position = np.array([[100.0, 104.0, 100.0, 300.0], [100.0, 106.0, 50.0, 0.0]])
+    lateral = np.array([[5.625, 5.625, 1.875, 5.625], [5.625, 5.625, 5.625, 0.0]])
+    exists = np.array([[True, True, True, True], [True, True, True, False]])
+    hit = footprints_overlap(position, lateral, np.full((2, 4), 5.0), exists)
+    # row 0: 0 and 1 overlap (4 m apart, 5 m long); 2 is beside 0 on the ramp; 3 is alone
+    assert hit.tolist() == [[True, True, False, False], [False, False, False, False]]
+    merging = footprints_overlap(np.array([[100.0, 102.0]]), np.array([[5.625, 3.9]]), np.full((1, 2), 5.0),
+                                 np.ones((1, 2), bool))
+    assert merging.all()  # a merging car half across the line overlaps the car beside it
