@@ -287,25 +287,37 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, accel_overrid
     if merge_override is not None:
         decide = merge_override & in_ramp & (state.merge_state == KEEP_LANE)
     elif can_decide.any():
-        has_new, has_old = follower_main != NO_VEHICLE, follower_ramp != NO_VEHICLE
-        followers = np.stack([follower_main, follower_ramp, follower_ramp])  # → me, → my ramp leader, → end
+        # only the R deciding ramp vehicles per episode: arrays (E, R) and (3, E, R)
+        n_side = int(can_decide.sum(axis=1).max())
+        me = np.argsort(~can_decide, axis=1, kind='stable')[:, :n_side]
+        mine = np.take_along_axis(can_decide, me, 1)
+
+        def of_me(values: NDArray) -> NDArray:
+            return np.take_along_axis(values, me, 1)
+
+        new_follower, old_follower, my_ramp_leader = of_me(follower_main), of_me(follower_ramp), of_me(leader_ramp)
+        has_new, has_old = new_follower != NO_VEHICLE, old_follower != NO_VEHICLE
+        has_ramp_leader = my_ramp_leader != NO_VEHICLE
+        followers = np.stack([new_follower, old_follower, old_follower])  # → me, → my ramp leader, → end
         f_params = {k: take(p, followers) for k, p in params.items()}
-        ramp_leader_x = np.where(leader_ramp != NO_VEHICLE, target_x[1], road.ramp_end)
+        x_me, v_me, len_me = of_me(x), of_me(v), of_me(length)
+        end = np.broadcast_to(road.ramp_end, x_me.shape)
         after = _follow_many(
             take(v, followers), f_params, take(length, followers), take(x, followers),
-            np.stack([x, ramp_leader_x, np.broadcast_to(road.ramp_end, x.shape)]),
-            np.stack([v, np.where(leader_ramp != NO_VEHICLE, target_v[1], 0.0), np.zeros(x.shape)]),
-            np.stack([length, np.where(leader_ramp != NO_VEHICLE, target_len[1], 0.0), np.zeros(x.shape)]),
-            np.stack([np.ones(x.shape, bool), leader_ramp != NO_VEHICLE, np.ones(x.shape, bool)]))
+            np.stack([x_me, np.where(has_ramp_leader, of_me(target_x[1]), road.ramp_end), end]),
+            np.stack([v_me, np.where(has_ramp_leader, of_me(target_v[1]), 0.0), np.zeros(x_me.shape)]),
+            np.stack([len_me, np.where(has_ramp_leader, of_me(target_len[1]), 0.0), np.zeros(x_me.shape)]),
+            np.stack([np.ones(x_me.shape, bool), has_ramp_leader, np.ones(x_me.shape, bool)]))
         new_after, old_after = after[0], np.minimum(after[1], after[2])
-        decide = can_decide & mobil_decision(
-            merger_accel=accel_ramp, merger_accel_after=accel_target,
-            new_follower_accel=np.where(has_new, take(accel, follower_main), 0.0),
+        decide_me = mine & mobil_decision(
+            merger_accel=of_me(accel_ramp), merger_accel_after=of_me(accel_target),
+            new_follower_accel=np.where(has_new, take(accel, new_follower), 0.0),
             new_follower_accel_after=np.where(has_new, new_after, 0.0),
-            old_follower_accel=np.where(has_old, take(accel, follower_ramp), 0.0),
+            old_follower_accel=np.where(has_old, take(accel, old_follower), 0.0),
             old_follower_accel_after=np.where(has_old, old_after, 0.0),
-            politeness=drivers.politeness, safe_braking=drivers.safe_braking,
-            accel_threshold=drivers.accel_threshold)
+            politeness=of_me(drivers.politeness), safe_braking=of_me(drivers.safe_braking),
+            accel_threshold=of_me(drivers.accel_threshold))
+        np.put_along_axis(decide, me, decide_me | np.take_along_axis(decide, me, 1), axis=1)
 
     # 7. integrate: x += v·dt + a·dt²/2, v += a·dt, with a stop instead of reversing
     accel = np.where(exists, np.where(v + accel * dt < 0.0, -v / dt, accel), 0.0)
