@@ -31,6 +31,8 @@ from nidm_ros.learning.registry import MODELS, build_policy, config_from_dict, c
 from nidm_ros.sim.config import ConfigError, SimConfig
 
 CHECKPOINT_FORMAT = 'nidm_ros.checkpoint/1'
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 class CheckpointError(ValueError):
@@ -55,6 +57,28 @@ class CheckpointInfo:
     metrics: dict[str, Any]
     """Best validation loss, its epoch, final losses and training time."""
     version: str
+
+    def to_dict(self) -> dict[str, Any]:
+        """
+        The information as plain data under the checkpoint's own keys, for code that reads it as a
+        mapping (`info['scaler']`, `info['sim_config']`, `info.get('dataset_config')`): model_name,
+        model_config, train_config, scaler (the Scaler), sim_config, dataset, dataset_config,
+        metrics, version, path, features.
+        """
+        return {'model_name': self.model_name, 'model_config': config_to_dict(self.model_config),
+                'train_config': self.train_config, 'scaler': self.scaler, 'sim_config': self.sim_config.to_dict(),
+                'dataset': self.dataset, 'dataset_config': dict(self.dataset.get('config', {})),
+                'metrics': self.metrics, 'version': self.version, 'path': str(self.path),
+                'features': [list(f) for f in FEATURES]}
+
+    def __getitem__(self, key: str) -> Any:
+        return self.to_dict()[key]
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.to_dict().get(key, default)
+
+    def keys(self):
+        return self.to_dict().keys()
 
     @property
     def dt(self) -> float:
@@ -111,6 +135,7 @@ def save_checkpoint(path: str | Path, policy: DriverPolicy, *, model_name: str, 
     os.close(handle)
     try:
         torch.save(payload, tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes files private; a checkpoint is not
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

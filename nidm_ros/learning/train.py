@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -190,7 +191,8 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
 
     stem = out.with_suffix('')
     paths = {'epochs': Path(f'{stem}_loss.csv'), 'steps': Path(f'{stem}_steps.csv'), 'plot': Path(f'{stem}_loss.png')}
-    dataset_meta = {'path': str(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
+    dataset_meta = {'path': str(dataset_path) if dataset_path else None,
+                    'sha256': _sha256(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
                     'config': dataclasses.asdict(dataset.config), 'meta': dataset.meta,
                     'train_windows': int(n_train), 'val_windows': int(len(data.val_index))}
     bar = None
@@ -279,6 +281,14 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         dist.barrier()
     return TrainResult(checkpoint=out, best_val_loss=best, best_epoch=best_epoch, epochs=epoch_rows,
                        seconds=seconds, steps=step)
+
+
+def _sha256(path: str | Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, 'rb') as handle:
+        for block in iter(lambda: handle.read(1 << 20), b''):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _learning_rate(config: TrainConfig, step: int, total_steps: int) -> float:

@@ -1,0 +1,102 @@
+"""Checkpoints carry everything a policy needs, reproduce it exactly, and reject bad files clearly."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from nidm_ros.data.features import FEATURES
+from nidm_ros.learning.checkpoint import CHECKPOINT_FORMAT, CheckpointError, load_checkpoint, save_checkpoint
+from nidm_ros.learning.objective import rollout
+from nidm_ros.learning.train import TrainConfig
+from tests.learning.conftest import tiny_config, tiny_policy
+
+
+def save(policy, name, dataset, path, config=None):
+    return save_checkpoint(path, policy, model_name=name, model_config=config or tiny_config(name, dataset),
+                           train_config=TrainConfig(), scaler=dataset.scaler, sim_config=dataset.sim_config,
+                           dataset={'seed': dataset.config.seed, 'config': dataclasses.asdict(dataset.config)},
+                           metrics={'best_val_loss': 0.5})
+
+
+def predictions(policy, data, context, seed=11):
+    batch = data.batch(data.train_index[:6])
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        state = policy.begin(batch.history, 3)
+        result, state = rollout(policy, state, batch.channels.repeat_interleave(3, 0), context.features, context.dt)
+    return result, policy.idm_parameters(state)
+
+
+def test_checkpoint_round_trip_reproduces_predictions_exactly(model_name, dataset, data, context, tmp_path):
+    policy = tiny_policy(model_name, dataset, seed=2).eval()
+    path = save(policy, model_name, dataset, tmp_path / f'{model_name}.pt')
+    loaded, info = load_checkpoint(path)
+    assert type(loaded) is type(policy) and not loaded.training
+    before, theta_before = predictions(policy, data, context)
+    after, theta_after = predictions(loaded, data, context)
+    for a, b in zip(before, after):
+        assert (a is None and b is None) or torch.equal(a, b)
+    assert (theta_before is None and theta_after is None) or torch.equal(theta_before, theta_after)
+
+
+def test_checkpoint_carries_config_features_scaler_and_dataset(dataset, tmp_path):
+    policy = tiny_policy('nidm', dataset)
+    path = save(policy, 'nidm', dataset, tmp_path / 'nidm.pt')
+    payload = torch.load(path, weights_only=True)  # plain data and tensors only
+    assert payload['format'] == CHECKPOINT_FORMAT and payload['model'] == 'nidm'
+    assert payload['features'] == [list(f) for f in FEATURES]
+    _, info = load_checkpoint(path)
+    assert info.model_config == tiny_config('nidm', dataset)
+    assert info.scaler == dataset.scaler and info.sim_config == dataset.sim_config
+    assert info.dataset['seed'] == dataset.config.seed and info.metrics['best_val_loss'] == 0.5
+    assert info.dt == dataset.sim_config.road.dt and info.ramp_end == dataset.sim_config.road.ramp_end
+    # the mapping view other modules read
+    assert info['scaler'] is info.scaler and info['model_name'] == 'nidm'
+    assert info['sim_config'] == dataset.sim_config.to_dict()
+    assert info.get('dataset_config')['history_steps'] == dataset.config.history_steps
+
+
+def test_missing_truncated_or_foreign_files_raise_checkpoint_error(dataset, tmp_path):
+    with pytest.raises(CheckpointError, match='no such checkpoint'):
+        load_checkpoint(tmp_path / 'absent.pt')
+    good = save(tiny_policy('mlp', dataset), 'mlp', dataset, tmp_path / 'good.pt')
+    truncated = tmp_path / 'truncated.pt'
+    truncated.write_bytes(good.read_bytes()[:2000])
+    with pytest.raises(CheckpointError, match='not a readable checkpoint'):
+        load_checkpoint(truncated)
+    garbage = tmp_path / 'garbage.pt'
+    garbage.write_bytes(b'\x00\x01 definitely not a checkpoint' * 10)
+    with pytest.raises(CheckpointError, match='not a readable checkpoint'):
+        load_checkpoint(garbage)
+    foreign = tmp_path / 'foreign.pt'
+    torch.save({'weights': torch.zeros(3)}, foreign)
+    with pytest.raises(CheckpointError, match='format'):
+        load_checkpoint(foreign)
+
+
+def test_a_checkpoint_with_pickled_code_is_refused(tmp_path):
+    path = tmp_path / 'pickled.pt'
+    torch.save({'format': CHECKPOINT_FORMAT, 'model': 'nidm', 'config': TrainConfig()}, path)
+    with pytest.raises(CheckpointError, match='not a readable checkpoint'):
+        load_checkpoint(path)
+
+
+def test_mismatched_weights_config_or_features_raise_checkpoint_error(dataset, tmp_path):
+    policy = tiny_policy('lstm', dataset)
+    other = dataclasses.replace(tiny_config('lstm', dataset), hidden=32)
+    path = save(policy, 'lstm', dataset, tmp_path / 'mismatch.pt', config=other)
+    with pytest.raises(CheckpointError, match="does not match the 'lstm' model"):
+        load_checkpoint(path)
+    payload = torch.load(save(policy, 'lstm', dataset, tmp_path / 'lstm.pt'), weights_only=True)
+    for key, value, message in (('features', [['speed', 'm/s', '']], 'other features'),
+                                ('model', 'transformer', 'unknown model'),
+                                ('format', 'nidm_ros.checkpoint/0', 'format')):
+        bad = dict(payload, **{key: value})
+        torch.save(bad, tmp_path / 'bad.pt')
+        with pytest.raises(CheckpointError, match=message):
+            load_checkpoint(tmp_path / 'bad.pt')
+    bad = dict(payload, model_config=dict(payload['model_config'], hidden='wide'))
+    torch.save(bad, tmp_path / 'bad.pt')
+    with pytest.raises(CheckpointError, match='expected an integer'):
+        load_checkpoint(tmp_path / 'bad.pt')

@@ -1,0 +1,194 @@
+"""Every model behind the begin/act interface: output shapes, NIDM's physics and attention, no peeking."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from nidm_ros.data.features import CH
+from nidm_ros.learning.idm_layer import idm_acceleration
+from nidm_ros.learning.nidm import NIDM
+from nidm_ros.learning.objective import rollout
+from nidm_ros.learning.scene import UNOBSERVED_CHANNELS, integrate
+from tests.learning.conftest import tiny_config, tiny_policy
+
+LATENT_MODELS = {'nidm', 'cvae', 'latent_mlp'}
+
+
+def first_step(batch):
+    """Features and channels of the current step of every window."""
+    return batch.history[:, -1], batch.channels[:, 0]
+
+
+@pytest.mark.parametrize('samples', [1, 4])
+def test_every_model_gives_one_action_per_driver_and_sample(model_name, dataset, data, samples):
+    policy = tiny_policy(model_name, dataset)
+    batch = data.batch(data.train_index[:3])
+    state = policy.begin(batch.history, samples)
+    features, channels = first_step(batch)
+    rows = 3 * samples
+    for _ in range(3):
+        action, state = policy.act(state, features.repeat_interleave(samples, 0),
+                                   channels.repeat_interleave(samples, 0))
+        assert action.accel.shape == (rows,) and torch.isfinite(action.accel).all()
+    if model_name == 'nidm':
+        assert action.attention.shape == (rows, 2)
+        assert policy.idm_parameters(state).shape == (rows, 5)
+    else:
+        assert action.attention is None and policy.idm_parameters(state) is None
+    latent = policy.latent(state)
+    if model_name in LATENT_MODELS:
+        assert latent.shape == (rows, policy.config.latent_dim)
+    else:
+        assert latent is None
+
+
+def test_samples_are_sample_major_and_scatter_around_their_own_drivers_prior(dataset, data):
+    policy = tiny_policy('nidm', dataset)
+    batch = data.batch(data.train_index[[0, -1]])
+    samples = 4000
+    torch.manual_seed(5)
+    latent = policy.latent(policy.begin(batch.history, samples))  # (2·K, D), row b·K + k
+    prior = policy.encoder(batch.history)[1]
+    assert latent.shape == (2 * samples, policy.config.latent_dim)
+    assert not torch.equal(latent[0], latent[1])
+    for b in range(2):
+        rows = latent[b * samples:(b + 1) * samples]
+        std = prior.log_std[b].exp()
+        assert ((rows.mean(0) - prior.mean[b]).abs() < 5 * std / samples ** 0.5).all()
+        assert torch.allclose(rows.std(0), std, rtol=0.1)
+
+
+def test_rollout_output_shapes_and_speeds_never_negative(model_name, dataset, data, context):
+    policy = tiny_policy(model_name, dataset)
+    batch = data.batch(data.train_index[:5])
+    with torch.no_grad():
+        state = policy.begin(batch.history, 2)
+        result, _ = rollout(policy, state, batch.channels.repeat_interleave(2, 0), context.features, context.dt)
+    steps = batch.channels.shape[1]
+    assert result.accel.shape == result.position.shape == result.speed.shape == (10, steps)
+    assert (result.speed >= 0).all()
+    assert (result.attention is not None) == (model_name == 'nidm')
+    if result.attention is not None:
+        assert result.attention.shape == (10, steps, 2)
+
+
+def test_nidm_parameters_lie_in_the_simulator_ranges(dataset, data):
+    policy = tiny_policy('nidm', dataset)
+    theta = policy.idm_parameters(policy.begin(data.batch(data.train_index[:50]).history, 10))
+    for i, (a, b) in enumerate(policy.config.parameter_bounds):
+        assert (theta[:, i] >= min(a, b)).all() and (theta[:, i] <= max(a, b)).all()
+
+
+def nidm_step(policy, batch, edit):
+    features, channels = first_step(batch)
+    channels = channels.clone()
+    edit(channels)
+    state = policy.begin(batch.history, 1)
+    action, _ = policy.act(state, features, channels)
+    return action, state, channels
+
+
+def test_nidm_attends_only_its_leader_when_there_is_no_merger(dataset, data):
+    policy = tiny_policy('nidm', dataset)
+    batch = data.batch(data.train_index[:64])
+
+    def no_merger(c):
+        c[:, CH['merger_exists']] = 0.0
+        c[:, CH['merger_position']] = c[:, CH['ego_position']] + 20.0  # would be ahead, but is absent
+
+    action, state, channels = nidm_step(policy, batch, no_merger)
+    assert (action.attention[:, 0] == 1.0).all() and (action.attention[:, 1] == 0.0).all()
+    gap = (channels[:, CH['leader_position']] - channels[:, CH['ego_position']]
+           - 0.5 * channels[:, CH['ego_length']] - 0.5 * channels[:, CH['leader_length']])
+    leader_idm = idm_acceleration(channels[:, CH['ego_speed']], gap,
+                                  channels[:, CH['ego_speed']] - channels[:, CH['leader_speed']],
+                                  *policy.idm_parameters(state).unbind(-1))
+    assert torch.equal(action.accel, leader_idm)
+
+
+def test_nidm_ignores_a_merger_behind_it(dataset, data):
+    policy = tiny_policy('nidm', dataset)
+    batch = data.batch(data.train_index[:64])
+
+    def merger_behind(c):
+        c[:, CH['merger_exists']] = 1.0
+        c[:, CH['merger_position']] = c[:, CH['ego_position']] - 10.0
+
+    action, _, _ = nidm_step(policy, batch, merger_behind)
+    assert (action.attention[:, 1] == 0.0).all()
+    unmasked = NIDM(dataclasses.replace(policy.config, mask_merger_behind=False), dataset.scaler)
+    unmasked.load_state_dict(policy.state_dict())
+    action, _, _ = nidm_step(unmasked, batch, merger_behind)
+    assert (action.attention[:, 1] > 0.0).all()
+
+
+def test_nidm_acceleration_is_the_attention_weighted_idm_towards_leader_and_merger(dataset, data):
+    policy = tiny_policy('nidm', dataset)
+    batch = data.batch(data.train_index[:64])
+
+    def merger_ahead(c):
+        c[:, CH['merger_exists']] = 1.0
+        c[:, CH['merger_position']] = c[:, CH['ego_position']] + 15.0
+        c[:, CH['merger_speed']] = c[:, CH['ego_speed']] - 2.0
+
+    action, state, c = nidm_step(policy, batch, merger_ahead)
+    theta = policy.idm_parameters(state).unbind(-1)
+    v, x, half = c[:, CH['ego_speed']], c[:, CH['ego_position']], 0.5 * c[:, CH['ego_length']]
+    to_leader = idm_acceleration(v, c[:, CH['leader_position']] - x - half - 0.5 * c[:, CH['leader_length']],
+                                 v - c[:, CH['leader_speed']], *theta)
+    to_merger = idm_acceleration(v, c[:, CH['merger_position']] - x - half - 0.5 * c[:, CH['merger_length']],
+                                 v - c[:, CH['merger_speed']], *theta)
+    w = action.attention
+    assert torch.allclose(w.sum(-1), torch.ones(len(w)))
+    assert torch.allclose(action.accel, w[:, 0] * to_leader + w[:, 1] * to_merger, atol=1e-6)
+
+
+def test_no_policy_sees_the_accelerations_it_is_predicting(model_name, dataset, data):
+    policy = tiny_policy(model_name, dataset)
+    batch = data.batch(data.train_index[:16])
+    features, channels = first_step(batch)
+    peeking = channels.clone()
+    for name in UNOBSERVED_CHANNELS:
+        peeking[:, CH[name]] = 123.0
+    results = []
+    for c in (channels, peeking):
+        torch.manual_seed(9)
+        state = policy.begin(batch.history, 2)
+        action, _ = policy.act(state, features.repeat_interleave(2, 0), c.repeat_interleave(2, 0))
+        results.append(action.accel)
+    assert torch.equal(*results)
+
+
+def test_training_batches_hide_the_true_actions_from_the_channels(data):
+    batch = data.batch(data.train_index[:32])
+    for name in UNOBSERVED_CHANNELS:
+        assert (batch.channels[..., CH[name]] == 0).all()
+
+
+def test_kinematics_follow_the_paper_and_stop_instead_of_reversing():
+    x, v = torch.tensor([0.0, 10.0]), torch.tensor([10.0, 0.2])
+    applied, new_x, new_v = integrate(x, v, torch.tensor([1.0, -5.0]), 0.1)
+    assert torch.allclose(new_x[0], torch.tensor(0.0 + 10.0 * 0.1 + 0.5 * 1.0 * 0.01))
+    assert torch.allclose(new_v, torch.tensor([10.1, 0.0]))
+    assert torch.allclose(applied, torch.tensor([1.0, -2.0]))  # −v/Δt: the car stops, it does not reverse
+
+
+def test_deterministic_baselines_return_their_mean(dataset, data):
+    for name in ('mlp', 'lstm', 'latent_mlp'):
+        policy = tiny_policy(name, dataset)
+        policy.stochastic = False
+        batch = data.batch(data.train_index[:4])
+        features, channels = first_step(batch)
+        torch.manual_seed(0)
+        state = policy.begin(batch.history, 1)
+        a = policy.act(state, features, channels)[0].accel
+        b = policy.act(state, features, channels)[0].accel
+        assert torch.equal(a, b)
+
+
+def test_configs_are_frozen_dataclasses_with_defaults(model_name, dataset):
+    config = tiny_config(model_name, dataset)
+    assert dataclasses.is_dataclass(config)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(config, dataclasses.fields(config)[0].name, 1)

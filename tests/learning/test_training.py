@@ -1,0 +1,132 @@
+"""Training learns, is reproducible, and the train command writes what it promises and refuses bad input."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from nidm_ros.cli import main
+from nidm_ros.learning.checkpoint import load_checkpoint
+from nidm_ros.learning.objective import Objective
+from nidm_ros.learning.train import TrainConfig, train
+from tests.learning.conftest import TINY, tiny_config, tiny_policy
+
+
+def loss_on(policy, data, context, index):
+    torch.manual_seed(0)
+    with torch.no_grad():
+        return float(policy.loss(data.batch(index), context)['loss'])
+
+
+@pytest.mark.parametrize('model_name', ['nidm', 'cvae'])
+def test_a_few_hundred_rollout_steps_cut_the_loss_by_a_clear_factor(model_name, short_dataset, short_data,
+                                                                     short_context):
+    dataset, data, context = short_dataset, short_data, short_context
+    policy = tiny_policy(model_name, dataset, seed=1)
+    fixed = data.train_index[:256]
+    before = loss_on(policy, data, context, fixed)
+    optimiser = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    generator = torch.Generator().manual_seed(0)
+    for step in range(200):
+        index = data.train_index[torch.randint(len(data.train_index), (64,), generator=generator)]
+        context.kl_scale = min(1.0, step / 50)
+        loss = policy.loss(data.batch(index), context)['loss']
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    context.kl_scale = 1.0
+    after = loss_on(policy, data, context, fixed)
+    assert after < before / 3, (before, after)
+
+
+@pytest.mark.parametrize('model_name', ['mlp', 'lstm', 'latent_mlp'])
+def test_likelihood_training_raises_the_likelihood_of_the_data(model_name, short_dataset, short_data,
+                                                               short_context):
+    dataset, data, context = short_dataset, short_data, short_context
+    policy = tiny_policy(model_name, dataset, seed=1)
+    fixed = data.train_index[:512]
+    before = loss_on(policy, data, context, fixed)
+    optimiser = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(200):
+        index = data.train_index[torch.randint(len(data.train_index), (128,), generator=generator)]
+        loss = policy.loss(data.batch(index), context)['loss']
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    after = loss_on(policy, data, context, fixed)
+    assert after < before - 0.5, (before, after)  # NLL in nats per action: e^0.5 ≈ 1.6 times likelier
+
+
+def test_training_writes_best_checkpoint_and_loss_curves(dataset, data, tmp_path):
+    out = tmp_path / 'nidm.pt'
+    result = train('nidm', data, out, TrainConfig(epochs=2, batch_size=256, kl_warmup_steps=2),
+                   tiny_config('nidm', dataset), progress=False)
+    assert out.is_file() and result.best_epoch in (1, 2)
+    rows = list(csv.DictReader(open(tmp_path / 'nidm_loss.csv')))
+    assert [int(r['epoch']) for r in rows] == [1, 2]
+    assert {'train_loss', 'val_loss', 'val_accel', 'val_displacement', 'val_kl', 'val_prior_loss'} <= set(rows[0])
+    assert min(float(r['val_loss']) for r in rows) == pytest.approx(result.best_val_loss, rel=1e-5)
+    steps = list(csv.DictReader(open(tmp_path / 'nidm_steps.csv')))
+    assert len(steps) == result.steps and (tmp_path / 'nidm_loss.png').stat().st_size > 1000
+    _, info = load_checkpoint(out)
+    assert info.metrics['best_val_loss'] == pytest.approx(result.best_val_loss)
+    assert info.metrics['epochs_run'] == 2 and info.dataset['seed'] == dataset.config.seed
+
+
+def test_training_twice_with_one_seed_gives_identical_weights(dataset, data, tmp_path):
+    weights = []
+    for run in range(2):
+        out = tmp_path / f'run{run}' / 'lstm.pt'
+        train('lstm', data, out, TrainConfig(epochs=1, batch_size=128, max_steps=5, seed=4),
+              tiny_config('lstm', dataset), progress=False)
+        weights.append(torch.load(out, weights_only=True)['state_dict'])
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+def test_train_command_trains_from_the_command_line(dataset_path, tmp_path, capsys):
+    out = tmp_path / 'mlp.pt'
+    code = main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(out), '--epochs', '1',
+                 '--max-steps', '3', '--seed', '7', '--set', 'hidden=8', '--no-progress'])
+    assert code == 0 and out.is_file()
+    policy, info = load_checkpoint(out)
+    assert info.model_config.hidden == 8 and info.train_config['seed'] == 7 and info.train_config['max_steps'] == 3
+    assert 'best validation loss' in capsys.readouterr().out
+
+
+def test_train_command_refuses_a_missing_or_foreign_dataset(tmp_path, capsys):
+    assert main(['train', '--model', 'nidm', '--dataset', str(tmp_path / 'none.npz'), '--out',
+                 str(tmp_path / 'x.pt')]) == 2
+    foreign = tmp_path / 'foreign.npz'
+    np.savez(foreign, meta=np.array(json.dumps({'format': 'someone-else/3'})), tracks=np.zeros((1, 2, 3)))
+    assert main(['train', '--model', 'nidm', '--dataset', str(foreign), '--out', str(tmp_path / 'x.pt')]) == 2
+    garbage = tmp_path / 'garbage.npz'
+    garbage.write_bytes(b'not a zip file at all')
+    assert main(['train', '--model', 'nidm', '--dataset', str(garbage), '--out', str(tmp_path / 'x.pt')]) == 2
+    err = capsys.readouterr().err
+    assert 'no such dataset' in err and 'format' in err and 'not a readable' in err
+    assert not (tmp_path / 'x.pt').exists()
+
+
+def test_train_command_refuses_unknown_model_settings(dataset_path, tmp_path, capsys):
+    code = main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(tmp_path / 'm.pt'),
+                 '--set', 'hiden=8'])
+    assert code == 2 and 'unknown field' in capsys.readouterr().err
+    code = main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(tmp_path / 'm.pt'),
+                 '--epochs', '0'])
+    assert code == 2
+
+
+def test_objective_is_the_policy_loss(dataset, data, context):
+    policy = tiny_policy('cvae', dataset)
+    batch = data.batch(data.train_index[:8])
+    torch.manual_seed(3)
+    direct = policy.loss(batch, context)
+    torch.manual_seed(3)
+    wrapped = Objective(policy)(batch, context)
+    assert set(direct) == set(wrapped) == {'loss', 'accel', 'displacement', 'kl'}
+    assert all(torch.equal(direct[k], wrapped[k]) for k in direct)
+    assert set(TINY) == {'nidm', 'cvae', 'mlp', 'lstm', 'latent_mlp'}
