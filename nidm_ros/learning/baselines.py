@@ -235,6 +235,10 @@ class LatentMLP(LikelihoodPolicy):
     def latent(self, state: LatentMLPState) -> torch.Tensor:
         return state.latent
 
+    def latent_mean(self, history: torch.Tensor) -> torch.Tensor:
+        """(B, latent_dim) the mean of Q(Z|history), the distribution Z is drawn from at test time."""
+        return self.belief(history).mean
+
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
         """Mixture NLL of the history's actions from (Z, features of each row) + w·KL(Q ‖ N(0, I))."""
         belief = self.belief(batch.history)

@@ -15,7 +15,7 @@ Sizes follow the authors' code (128-unit belief and projection layers, 6 latent 
 LeakyReLU slope 0.3) except the recurrent and per-step parts, which are smaller so that training
 fits a 2-core CPU (the LSTMs dominate its cost) and prediction stays fast (the attention
 network runs at every step of every sample): a 64-unit history LSTM (authors: 128), a 32-unit
-BiLSTM future encoder (authors: 128) and 32 hidden units in the attention network (authors:
+BiLSTM future encoder (authors: 128) and 64 hidden units in the attention network (authors:
 128). The first attention layer is split into a part that depends only on (Z, h_x), computed
 once in `begin`, and a part on the current features; the sum is the same linear map of the
 concatenation.
@@ -58,8 +58,8 @@ class NIDMConfig:
     """Dimensions of Z."""
     projection_hidden: int = 128
     """Units of the projections of Z into the IDM and attention branches."""
-    attention_hidden: int = 32
-    """Hidden units of the per-step attention network."""
+    attention_hidden: int = 64
+    """Hidden units of the per-step attention network (32 trained markedly worse prior rollouts)."""
     leaky_slope: float = 0.3
     """Negative slope of the LeakyReLU activations (the authors' Keras default)."""
     kl_weight: float = 0.02

@@ -8,12 +8,13 @@ after every epoch; the checkpoint with the lowest validation loss is kept. Next 
 checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv (per step) and <name>_loss.png.
 
 Runs on more processes with torchrun (gloo; one node, loopback only by default):
-  MASTER_ADDR=127.0.0.1 GLOO_SOCKET_IFNAME=lo torchrun --nproc-per-node 2 -m nidm_ros.cli train ...
---batch-size is the global batch, split over the processes.
+  GLOO_SOCKET_IFNAME=lo torchrun --nproc-per-node 2 --master-addr 127.0.0.1 --master-port 29500 \
+      -m nidm_ros.cli train --model nidm ...
+--batch-size is the global batch, split over the processes (each takes its share of every batch).
 
 Examples:
-  nidm train --model nidm --dataset data/dataset.npz --out models/nidm.pt --epochs 8 --seed 2021
-  nidm train --model mlp --epochs 5 --set hidden=64
+  nidm train --model nidm --dataset data/dataset.npz --out models/nidm.pt --epochs 6 --seed 2021
+  nidm train --model mlp --epochs 20 --set hidden=64
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ DEFAULT_DATASET = Path('data/dataset.npz')
 class TrainConfig:
     """How a model is trained; every default in one place (the CLI flags are these fields)."""
 
-    epochs: int = 8
+    epochs: int = 6
     """Passes over the training windows."""
     batch_size: int = 512
     """Windows per optimiser step, over all processes together."""
@@ -346,7 +347,7 @@ def _plot(path: Path, model_name: str, step_rows: list[dict[str, float]], epoch_
                     label='validation, Z from prior')
         ax.set_title(term)
         ax.set_xlabel('step')
-        if term != 'nll':
+        if (values > 0).all():  # likelihoods can be negative; losses and KL are not
             ax.set_yscale('log')
         ax.grid(alpha=0.3)
     axes[0][0].legend()

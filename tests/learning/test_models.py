@@ -36,11 +36,12 @@ def test_every_model_gives_one_action_per_driver_and_sample(model_name, dataset,
         assert policy.idm_parameters(state).shape == (rows, 5)
     else:
         assert action.attention is None and policy.idm_parameters(state) is None
-    latent = policy.latent(state)
+    latent, mean = policy.latent(state), policy.latent_mean(batch.history)
     if model_name in LATENT_MODELS:
         assert latent.shape == (rows, policy.config.latent_dim)
+        assert mean.shape == (3, policy.config.latent_dim)
     else:
-        assert latent is None
+        assert latent is None and mean is None
 
 
 def test_samples_are_sample_major_and_scatter_around_their_own_drivers_prior(dataset, data):
