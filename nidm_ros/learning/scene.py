@@ -8,8 +8,6 @@ a model sees exactly the same numbers whichever of them drives it.
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import torch
 
 from nidm_ros.data.dataset import Scaler
@@ -102,8 +100,3 @@ def integrate(position: torch.Tensor, speed: torch.Tensor, accel: torch.Tensor,
 def repeat_rows(values: torch.Tensor, samples: int) -> torch.Tensor:
     """(B, ...) -> (B·samples, ...), row b·samples + k a copy of row b (sample-major)."""
     return values.repeat_interleave(samples, dim=0) if samples != 1 else values
-
-
-def channel_index(names: Sequence[str]) -> list[int]:
-    """Column indices of the named raw channels."""
-    return [CH[name] for name in names]
