@@ -29,7 +29,7 @@ from nidm_ros.data.features import scene_features, standardize
 from nidm_ros.evaluation import metrics, report
 from nidm_ros.evaluation.closed_loop import (ProtocolConfig, Rollouts, run_closed_loop, select_episodes,
                                              simulator_policy_for)
-from nidm_ros.sim.config import IDM_PARAMETERS, SimConfig
+from nidm_ros.sim.config import IDM_PARAMETERS
 
 MODEL_ORDER = ('mlp', 'lstm', 'latent_mlp', 'cvae', 'nidm')
 LATENT_WINDOWS = 5000

@@ -5,7 +5,6 @@ The results report: PNG figures and docs/results.md, from the numbers `nidm eval
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 

@@ -27,12 +27,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
 from nidm_ros.mcap_io import BagError, BagWriter, QosProfile
 from nidm_ros.nodes import topics
+from nidm_ros.nodes.lifecycle import run_node
 from nidm_ros.nodes.params import declare_config
 from nidm_ros.sim.config import ConfigError
 
@@ -161,21 +161,7 @@ class EvaluatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the evaluator until SIGINT/SIGTERM, then close the bag; returns the exit code."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EvaluatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, BagError, ValueError, OSError) as error:
-        print(f'evaluator: {error}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('evaluator', EvaluatorNode, args, (ConfigError, BagError, ValueError, OSError))
 
 
 if __name__ == '__main__':

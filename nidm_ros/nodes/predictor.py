@@ -32,7 +32,6 @@ import time
 from dataclasses import dataclass
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from nidm_ros.nodes import topics
@@ -40,6 +39,7 @@ from nidm_ros.nodes.conversions import (diagnostic_status, markers_message, plan
                                         scene_from_message)
 from nidm_ros.nodes.diagnostics import PredictorStatistics
 from nidm_ros.nodes.model_files import resolve_checkpoint
+from nidm_ros.nodes.lifecycle import run_node
 from nidm_ros.nodes.params import declare_config
 from nidm_ros.prediction.service import PredictorConfig, ScenePredictor, check_plan
 from nidm_ros.sim.config import ConfigError
@@ -180,21 +180,7 @@ def main(args: list[str] | None = None) -> int:
     """Run the predictor node until SIGINT/SIGTERM; returns the exit code (2 for a bad model or parameter)."""
     from nidm_ros.learning.checkpoint import CheckpointError
 
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PredictorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, ValueError, FileNotFoundError, CheckpointError) as error:
-        print(f'predictor: {error}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('predictor', PredictorNode, args, (ConfigError, ValueError, FileNotFoundError, CheckpointError))
 
 
 if __name__ == '__main__':

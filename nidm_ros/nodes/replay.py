@@ -25,13 +25,13 @@ import time
 from dataclasses import dataclass
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.task import Future
 
 from nidm_ros.mcap_io import BagError, BagReader
 from nidm_ros.nodes import topics
+from nidm_ros.nodes.lifecycle import run_node
 from nidm_ros.nodes.params import declare_config
 from nidm_ros.sim.config import ConfigError
 
@@ -166,23 +166,7 @@ class ReplayNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Play the bag (until its end, or SIGINT/SIGTERM); returns the exit code (2 for a bad bag or parameter)."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = ReplayNode()
-        rclpy.spin_until_future_complete(node, node.finished)
-        code = node.exit_code
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ConfigError, BagError) as error:
-        print(f'replay: {error}', file=sys.stderr)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return run_node('replay', ReplayNode, args, (ConfigError, BagError))
 
 
 if __name__ == '__main__':

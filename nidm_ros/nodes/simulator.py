@@ -21,14 +21,13 @@ import sys
 import time
 from dataclasses import dataclass
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 
 from nidm_ros.nodes import topics
 from nidm_ros.nodes.conversions import ground_truth_message, scene_message, set_stamp
+from nidm_ros.nodes.lifecycle import run_node
 from nidm_ros.nodes.params import declare_config
 from nidm_ros.sim.config import ConfigError, RoadConfig, ScenarioConfig, SimConfig
 from nidm_ros.sim.episodes import spawn
@@ -182,21 +181,7 @@ class SimulatorNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Run the simulator node until its last episode is out (or SIGINT/SIGTERM); returns the exit code."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimulatorNode()
-        rclpy.spin_until_future_complete(node, node.finished)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except ConfigError as error:
-        print(f'simulator: {error}', file=sys.stderr)
-        return 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node('simulator', SimulatorNode, args, (ConfigError,))
 
 
 if __name__ == '__main__':
