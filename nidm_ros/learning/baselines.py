@@ -87,7 +87,10 @@ class CVAEConfig:
     decoder_hidden: int = 64
     """Hidden units of the per-step action decoder."""
     leaky_slope: float = 0.3
-    kl_weight: float = 0.02
+    kl_weight: float = 0.1
+    """β, as for NIDM (the same training recipe for both)."""
+    prior_rollout_fraction: float = 0.5
+    """As for NIDM: validation prior rollouts 0.035 against 0.051 without, 0.070 at the paper's β = 0.02."""
 
 
 # ----------------------------------------------------------------------------------------------

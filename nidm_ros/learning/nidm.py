@@ -62,8 +62,14 @@ class NIDMConfig:
     """Hidden units of the per-step attention network (32 trained markedly worse prior rollouts)."""
     leaky_slope: float = 0.3
     """Negative slope of the LeakyReLU activations (the authors' Keras default)."""
-    kl_weight: float = 0.02
-    """β of the loss L_a + L_x + β·KL."""
+    kl_weight: float = 0.1
+    """β of the loss L_a + L_x + β·KL, on the KL averaged over latent dimensions. The paper says
+    0.02; the authors raised it to 0.03 and then 0.1 for their last epochs. 0.1 gives much better
+    rollouts with Z from the prior (validation: 0.042 against 0.062 at 0.02)."""
+    prior_rollout_fraction: float = 0.5
+    """Share of training windows rolled out with Z from the prior instead of the posterior: Sohn et
+    al.'s (2015) hybrid CVAE/GSNN objective, which trains the prior for its test-time use
+    (validation prior rollouts 0.032 against 0.042 without; 0 is the paper's objective)."""
     parameter_bounds: ParameterBounds = parameter_bounds()
     """(λ_agg, λ_tim) of each IDM parameter, from the simulator's DriverConfig."""
     accel_clip: float = ACCEL_CLIP
@@ -215,9 +221,23 @@ class LatentRolloutPolicy(DriverPolicy):
         return self.start(repeat_rows(h_x, samples), belief.sample(samples))
 
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
-        """Closed-loop rollout loss L_a + L_x + β·KL on one posterior (or prior) sample per window."""
+        """
+        Closed-loop rollout loss L_a + L_x + β·KL on one posterior sample per window.
+
+        With prior_rollout_fraction p > 0, a random share p of the training windows is rolled out
+        with Z from the prior instead: an unbiased one-rollout estimate of Sohn et al.'s (2015)
+        hybrid objective (1 − p)·L_CVAE + p·L_GSNN, which trains the prior for what it is used
+        for at test time. context.from_prior rolls every window out from the prior.
+        """
         h_x, prior, posterior = self.encoder(batch.history, batch.future)
-        latent = (prior if context.from_prior else posterior).sample(1)
+        if context.from_prior:
+            latent = prior.sample(1)
+        else:
+            latent = posterior.sample(1)
+            fraction = self.config.prior_rollout_fraction
+            if fraction > 0.0 and self.training:
+                from_prior = torch.rand(latent.shape[0], 1) < fraction  # (B, 1)
+                latent = torch.where(from_prior, prior.sample(1), latent)
         result, _ = rollout(self, self.start(h_x, latent), batch.channels, context.features, context.dt)
         terms = rollout_losses(self, result, batch, context)
         kl = gaussian_kl(posterior.mean, posterior.log_std, prior.mean, prior.log_std).mean()

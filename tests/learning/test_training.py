@@ -1,6 +1,7 @@
 """Training learns, is reproducible, and the train command writes what it promises and refuses bad input."""
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -10,6 +11,7 @@ import torch
 from nidm_ros.cli import main
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.objective import Objective
+from nidm_ros.learning.registry import build_policy
 from nidm_ros.learning.train import TrainConfig, train
 from tests.learning.conftest import TINY, tiny_config, tiny_policy
 
@@ -130,3 +132,16 @@ def test_objective_is_the_policy_loss(dataset, data, context):
     assert set(direct) == set(wrapped) == {'loss', 'accel', 'displacement', 'kl'}
     assert all(torch.equal(direct[k], wrapped[k]) for k in direct)
     assert set(TINY) == {'nidm', 'cvae', 'mlp', 'lstm', 'latent_mlp'}
+
+
+@pytest.mark.parametrize('fraction, prior_learns', [(0.0, False), (1.0, True)])
+def test_the_prior_learns_from_rollouts_only_under_the_hybrid_objective(fraction, prior_learns, short_dataset,
+                                                                        short_data, short_context):
+    config = dataclasses.replace(tiny_config('nidm', short_dataset), kl_weight=0.0, prior_rollout_fraction=fraction)
+    torch.manual_seed(0)
+    policy = build_policy('nidm', config, short_dataset.scaler).train()
+    policy.loss(short_data.batch(short_data.train_index[:32]), short_context)['loss'].backward()
+    prior_grad = sum(p.grad.abs().sum() for p in policy.encoder.prior.parameters() if p.grad is not None)
+    posterior_grad = sum(p.grad.abs().sum() for p in policy.encoder.posterior.parameters() if p.grad is not None)
+    assert (prior_grad > 0) == prior_learns
+    assert (posterior_grad > 0) == (not prior_learns)
