@@ -71,6 +71,9 @@ class PredictorNode(Node):
         torch.set_num_threads(max(1, self.options.threads))
         self.checkpoint = resolve_checkpoint(self.config.model, self.config.checkpoint)
         self.core = ScenePredictor.from_checkpoint(str(self.checkpoint), self.config)
+        warm = self.core.warm_up()  # compiles (or loads) the fused kernel before the first scene
+        if warm > 1.0:
+            self.get_logger().info(f'prediction kernel ready in {warm:.1f} s')
         self.statistics = PredictorStatistics()
         self._lock = threading.RLock()
         """Guards the core's histories, the newest scene and the statistics."""

@@ -57,6 +57,9 @@ class JointRollout:
     """(B·K,) world row of each policy row (sample-major: driver b, sample k is b·K + k)."""
     cols: NDArray[np.int64]
     """(B·K,) vehicle slot of each policy row."""
+    network_steps: int | None = None
+    """Row-steps for which NIDM's attention network ran (fused rollouts only: it is skipped where the
+    merger is masked), or None."""
 
     def of_policy(self, values: NDArray) -> NDArray:
         """(E·K, H, V) world values -> (B·K, H) values of the policy's rows."""

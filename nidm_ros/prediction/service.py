@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from nidm_ros.data.features import scene_features, standardize, state_channels
+from nidm_ros.data.features import TRACK_CHANNELS, scene_features, standardize, state_channels
 from nidm_ros.learning.policy import DriverPolicy
+from nidm_ros.prediction import fused
 from nidm_ros.prediction.joint import joint_rollout
 from nidm_ros.sim.config import DRIVER_PARAMETERS, MAIN_LANE, RAMP_LANE, SimConfig
 from nidm_ros.sim.drivers import Drivers
@@ -56,6 +57,9 @@ class PredictorConfig:
     """Vehicles beyond this many in one scene are rejected (nearest to the ramp's end kept)."""
     seed: int = 0
     """Seed of the latent samples (each prediction reseeds with seed + scene step)."""
+    fused: bool = True
+    """Run NIDM's joint rollout as one compiled loop (nidm_ros.prediction.fused, ~20x faster; the
+    first prediction compiles it); False, or any other model: the generic joint_rollout."""
 
     def validate(self) -> 'PredictorConfig':
         """Raise ValueError for settings that cannot predict."""
@@ -161,6 +165,8 @@ class ScenePredictor:
         self._history: dict[int, deque] = {}
         self._last: Scene | None = None
         self._last_valid: list[VehicleObservation] = []
+        self._last_world: tuple[TrafficState, Drivers, Any] | None = None
+        """The last accepted scene as a simulator world and its neighbours (read-only)."""
 
     @classmethod
     def from_checkpoint(cls, path: str, config: PredictorConfig = PredictorConfig()) -> 'ScenePredictor':
@@ -197,10 +203,11 @@ class ScenePredictor:
             self._history.clear()
         valid = self._check(scene.vehicles, report)
         report.accepted = len(valid)
-        self._last, self._last_valid = scene, valid
+        self._last, self._last_valid, self._last_world = scene, valid, None
         if valid:
             state, drivers = self._world(valid)
             neighbours = find_neighbours(state, drivers, self.sim_config)
+            self._last_world = (state, drivers, neighbours)
             prev = np.array([[v.accel for v in valid]])
             channels = state_channels(state, drivers, neighbours, prev)[0]  # (V, C)
             seen = set()
@@ -283,8 +290,7 @@ class ScenePredictor:
         dt = self.sim_config.road.dt
         if not vehicles:
             return Forecast(scene.stamp, scene.episode, scene.step, dt, [], time.perf_counter() - started)
-        state, drivers = self._world(vehicles)
-        neighbours = find_neighbours(state, drivers, self.sim_config)
+        state, drivers, neighbours = self._last_world
         has_leader = neighbours.leader[0] != NO_VEHICLE
         lane, merge_state = state.lane[0], state.merge_state[0]
         driven = ((lane == MAIN_LANE) & (merge_state != MERGING) & has_leader)[None]
@@ -298,27 +304,32 @@ class ScenePredictor:
 
         k, horizon = self.config.samples, self.config.horizon_steps
         histories = np.stack([self._history_of(vehicles[i].id) for i in np.nonzero(driven[0])[0]]) \
-            if driven.any() else np.zeros((0, self.history_steps, len(self.fill)))
+            if driven.any() else np.zeros((0, self.history_steps, len(TRACK_CHANNELS)))
         history = standardize(scene_features(histories, self.fill, self.sim_config.road.ramp_end), self.scaler)
         prev = np.array([[v.accel for v in vehicles]])
         plan_speed = self._plan_speeds(plan, scene, horizon) if planned >= 0 else None
+        target_speed = np.full((horizon, len(vehicles)), np.nan)  # (H, V) the plan's speeds, NaN elsewhere
+        merge_first = None  # (V,) a plan whose lateral position rises starts the merge at once
+        if plan_speed is not None:
+            target_speed[:, planned] = plan_speed
+            if plan.lateral.size and float(np.max(plan.lateral)) > vehicles[planned].lateral + 0.1:
+                merge_first = np.zeros(len(vehicles), dtype=bool)
+                merge_first[planned] = True
 
         def script(i: int, now: TrafficState):
-            override = np.full(now.position.shape, np.nan)
-            override[:, lead] = 0.0
-            merges = None
-            if plan_speed is not None:
-                override[:, planned] = (plan_speed[i] - now.speed[:, planned]) / dt
-                if plan.lateral.size and i == 0 and float(np.max(plan.lateral)) > vehicles[planned].lateral + 0.1:
-                    merges = np.zeros(now.position.shape, dtype=bool)
-                    merges[:, planned] = True
-            return override, merges
+            override = np.where(lead, 0.0, (target_speed[i] - now.speed) / dt)  # NaN: the simulator decides
+            return override, (merge_first[None] if merge_first is not None and i == 0 else None)
 
-        if driven.any():
-            joint = joint_rollout(self.policy, self.scaler, state, drivers, prev, driven, history, k, horizon,
-                                  self.sim_config, script, generator_seed=self.config.seed + scene.step, safety=False)
-        else:
+        seed = self.config.seed + scene.step
+        if not driven.any():
             joint = None
+        elif self.config.fused and fused.supports(self.policy):
+            joint = fused.fused_joint_rollout(self.policy, self.scaler, state, drivers, prev, driven, history, k,
+                                              horizon, self.sim_config, hold=lead, target_speed=target_speed,
+                                              merge_first=merge_first, generator_seed=seed)
+        else:
+            joint = joint_rollout(self.policy, self.scaler, state, drivers, prev, driven, history, k, horizon,
+                                  self.sim_config, script, generator_seed=seed, safety=False)
         forecasts = []
         policy_index = {int(v): j for j, v in enumerate(np.nonzero(driven[0])[0])}
         for i, vehicle in enumerate(vehicles):
@@ -342,6 +353,17 @@ class ScenePredictor:
                     forecast.idm_parameters = joint.idm_parameters[rows]
             forecasts.append(forecast)
         return Forecast(scene.stamp, scene.episode, scene.step, dt, forecasts, time.perf_counter() - started)
+
+    def warm_up(self) -> float:
+        """
+        Run one tiny prediction so that the first real one is not slowed by compiling the fused
+        kernel (a no-op for models without one); the histories and the last scene are untouched.
+
+        :return: the seconds it took.
+        """
+        if self.config.fused and fused.supports(self.policy):
+            return fused.warm_up(self.policy, self.scaler, self.sim_config)
+        return 0.0
 
     def _history_of(self, vehicle_id: int) -> NDArray[np.float64]:
         """(H, C) the vehicle's last H channel rows, the oldest repeated while it has fewer."""
