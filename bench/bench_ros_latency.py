@@ -76,6 +76,7 @@ def core_timing(checkpoint: Path, scenes, samples: int, horizon: int, repeats: i
 
     torch.set_num_threads(1)
     core = ScenePredictor.from_checkpoint(str(checkpoint), PredictorConfig(samples=samples, horizon_steps=horizon))
+    core.warm_up()  # as the node does before its first scene
     times = []
     for message in scenes[:30 + repeats]:
         core.update(scene_from_message(message))

@@ -58,8 +58,8 @@ class PredictorConfig:
     seed: int = 0
     """Seed of the latent samples (each prediction reseeds with seed + scene step)."""
     fused: bool = True
-    """Run NIDM's joint rollout as one compiled loop (nidm_ros.prediction.fused, ~20x faster; the
-    first prediction compiles it); False, or any other model: the generic joint_rollout."""
+    """Run NIDM's joint rollout as one compiled loop (nidm_ros.prediction.fused); false, or any other
+    model: the generic joint_rollout."""
 
     def validate(self) -> 'PredictorConfig':
         """Raise ValueError for settings that cannot predict."""
