@@ -46,9 +46,10 @@ _VDES, _T, _DMIN, _AMAX, _BMAX, _POLITE, _BSAFE, _ATH = range(8)
 
 
 def supports(policy: DriverPolicy) -> bool:
-    """Whether `fused_joint_rollout` can run this policy (NIDM)."""
+    """Whether `fused_joint_rollout` can run this policy: NIDM (with a LeakyReLU slope in [0, 1],
+    which the kernel's branch-free activation assumes)."""
     from nidm_ros.learning.nidm import NIDM
-    return isinstance(policy, NIDM)
+    return isinstance(policy, NIDM) and 0.0 <= policy.config.leaky_slope <= 1.0
 
 
 # ----------------------------------------------------------------------------------------------
@@ -306,9 +307,10 @@ def _rollout_kernel(position, speed, lateral, lane, merge_state, attended, exist
 
         # NIDM for its rows, overriding the simulator's choice there
         if n_rows > 0:
-            network_steps += _nidm_step(t, position, speed, lateral, length, prev_accel, neighbours, row_world, row_slot, theta,
-                       context, w_features, w_hidden, b_hidden, w_out, b_out, feature_mean, feature_std, fill,
-                       ramp_end, clip, slope, mask_behind, accel, out_attention)
+            network_steps += _nidm_step(
+                t, position, speed, lateral, length, prev_accel, neighbours, row_world, row_slot, theta, context,
+                w_features, w_hidden, b_hidden, w_out, b_out, feature_mean, feature_std, fill, ramp_end, clip, slope,
+                mask_behind, accel, out_attention)
 
         # MOBIL (phase 6) on the accelerations chosen above, integration and lateral motion (7)
         for w in range(n_worlds):
@@ -400,7 +402,7 @@ def fused_joint_rollout(policy: DriverPolicy, scaler: Any, state: TrafficState, 
         headway, collision and close_call are not computed (zero).
     """
     if not supports(policy):
-        raise TypeError(f'fused_joint_rollout runs NIDM only, not {type(policy).__name__}')
+        raise TypeError(f'fused_joint_rollout runs NIDM only (LeakyReLU slope in [0, 1]), not {type(policy).__name__}')
     k = int(samples)
     n_episodes, n_vehicles = state.position.shape
     ctrl_e, ctrl_v = np.nonzero(driven)

@@ -69,7 +69,7 @@ def test_parameter_values_are_coerced_or_refused_by_name():
 def test_predictor_parameters_cover_its_config():
     node = FakeNode({'samples': 7})
     assert declare_config(node, PredictorConfig) == PredictorConfig(samples=7)
-    assert set(node.declared) == {'model', 'checkpoint', 'samples', 'horizon_steps', 'max_vehicles', 'seed'}
+    assert set(node.declared) == {'model', 'checkpoint', 'samples', 'horizon_steps', 'max_vehicles', 'seed', 'fused'}
 
 
 def test_scene_and_ground_truth_from_the_simulator_state_and_back():
