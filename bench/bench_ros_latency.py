@@ -244,12 +244,18 @@ def main() -> int:
         for i, message in enumerate(batch):
             bench.spin(max(0.0, started + i / overload - time.perf_counter()))
             bench.publish(message)
+        publishing = time.perf_counter() - started
         bench.spin(2.0)
         rss_after = rss_mib(predictor.pid)
         over = np.array([r[1] for r in bench.received]) * 1e3
+        quarter = max(1, len(over) // 4)  # latency early and late in the overload: bounded if it does not grow
+        early, late = (float(np.median(part)) if len(part) else float('nan')
+                       for part in (over[:quarter], over[-quarter:]))
         results['overload'] = {'rate_hz': overload, 'scenes': count, 'predicted': len(bench.received),
                                'latency_ms_p50': float(np.median(over)) if len(over) else float('nan'),
                                'latency_ms_p99': float(np.quantile(over, 0.99)) if len(over) else float('nan'),
+                               'published_hz': count / publishing,
+                               'latency_ms_p50_first_quarter': early, 'latency_ms_p50_last_quarter': late,
                                'rss_mib_before': rss_before, 'rss_mib_after': rss_after,
                                'dropped_reported': bench.diagnostics.get('scenes_dropped', '')}
     finally:
@@ -282,8 +288,10 @@ def main() -> int:
     print(f'highest scene rate without dropping: {results["max_rate_without_drops_hz"]:g} Hz '
           f'({results["max_rate_without_drops_hz"] / 10.0:.2f} x the simulator\'s 10 Hz)')
     o = results['overload']
-    print(f'overload {o["rate_hz"]:g} Hz for 10 s: {o["predicted"]}/{o["scenes"]} scenes predicted (the newest each '
-          f'time), latency p50 {o["latency_ms_p50"]:.1f} ms, p99 {o["latency_ms_p99"]:.1f} ms; predictor RSS '
+    print(f'overload {o["rate_hz"]:g} Hz for 10 s (published at {o["published_hz"]:.0f} Hz): {o["predicted"]}/'
+          f'{o["scenes"]} scenes predicted (the newest each time), latency p50 {o["latency_ms_p50"]:.1f} ms, p99 '
+          f'{o["latency_ms_p99"]:.1f} ms, p50 of the first / last quarter {o["latency_ms_p50_first_quarter"]:.1f} / '
+          f'{o["latency_ms_p50_last_quarter"]:.1f} ms; predictor RSS '
           f'{o["rss_mib_before"]:.0f} -> {o["rss_mib_after"]:.0f} MiB '
           f'({o["rss_mib_after"] / o["rss_mib_before"]:.2f}x); dropped as stale (diagnostics): {o["dropped_reported"]}')
     return 0
