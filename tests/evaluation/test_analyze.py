@@ -137,8 +137,14 @@ def test_no_bag_or_no_scenes_is_a_clear_error(tmp_path, capsys):
 def test_the_shipped_sample_recording_analyses(tmp_path, capsys):
     from pathlib import Path
 
+    import yaml
+
     sample = Path(__file__).resolve().parents[2] / 'recordings' / 'sample'
+    info = yaml.safe_load((sample / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
     assert main(['analyze', str(sample), '--no-plots', '--out', str(tmp_path)]) == 0
     printed = capsys.readouterr().out
-    assert '600 scenes in 3 episodes, 600 ground truths' in printed and 'WARNING' not in printed
+    # every recorded scene, truth and prediction is read (the counts the bag's own metadata states)
+    assert f"{counts['/nidm/scene']} scenes in" in printed and 'WARNING' not in printed
+    assert f"{counts['/nidm/ground_truth']} ground truths, {counts['/nidm/predictions']} predictions" in printed
     assert 'RWSE at 5 s: position' in printed and 'nidm' in printed
