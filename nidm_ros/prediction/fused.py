@@ -6,8 +6,10 @@ channels, features, the policy's act, the simulator's step), so a 5 s prediction
 costs ~100 ms of call overhead whatever the batch size. This module runs the same steps in one
 numba-compiled function: per step, for each of the E·K worlds, the simulator's phases written
 per vehicle with scalar math (as `nidm_ros.sim.reference` does), and for the B·K rows NIDM
-drives, the 13 features, the attention network as three float32 matrix products over all rows
-(BLAS), the two IDM demands and the masked softmax. The latent samples, θ_IDM and the attention
+drives, the IDM demand towards the leader and, for the rows whose merger can be followed (for
+the others NIDM's masked softmax is exactly (1, 0)), the 13 features, the attention network as
+three float32 matrix products (BLAS), the demand towards the merger and the softmax. The latent
+samples, θ_IDM and the attention
 network's per-rollout term come from NIDM's own `begin` in torch, so the prediction is
 NIDM's: tests hold `fused_joint_rollout` equal to `joint_rollout` with NIDM (to float32
 rounding) and equal to the simulator's `step` for the vehicles it drives.
@@ -393,6 +395,9 @@ def fused_joint_rollout(policy: DriverPolicy, scaler: Any, state: TrafficState, 
                         generator_seed: int | None = 0) -> JointRollout:
     """
     `joint_rollout` with NIDM, compiled; the same arguments, with the scripts as data.
+
+    The scripts name vehicle slots and apply to that slot of every episode (the predictor rolls
+    out one scene, E = 1):
 
     :param hold: (V,) vehicles whose speed is held (acceleration 0) at every step, or None.
     :param target_speed: (horizon, V) speed each vehicle is driven to by the end of each step
