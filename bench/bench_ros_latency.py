@@ -2,7 +2,7 @@
 End-to-end latency of the predictor node over DDS, the highest scene rate it sustains, and its
 memory under overload.
 
-Run: .venv/bin/python bench/bench_ros_latency.py [--model nidm] [--count 100] [--json]
+Run: .venv/bin/python bench/bench_ros_latency.py [--model nidm] [--count 100] [--no-fused] [--json]
 
 Starts the predictor node as its own process (the shipped model, K = 20 samples, 5 s horizon by
 default) in a private ROS domain with discovery on localhost, and publishes scenes of one
@@ -67,15 +67,17 @@ def make_scenes(vehicles: int, count: int, seed: int):
     return scenes
 
 
-def core_timing(checkpoint: Path, scenes, samples: int, horizon: int, repeats: int) -> list[float]:
-    """predict() of the core on the same scenes, in this process [s]."""
+def core_timing(checkpoint: Path, scenes, samples: int, horizon: int, repeats: int,
+                fused: bool = True) -> list[float]:
+    """predict() of the core on the same scenes, in this process [s]; fused=False: the generic rollout."""
     import torch
 
     from nidm_ros.nodes.conversions import scene_from_message
     from nidm_ros.prediction.service import PredictorConfig, ScenePredictor
 
     torch.set_num_threads(1)
-    core = ScenePredictor.from_checkpoint(str(checkpoint), PredictorConfig(samples=samples, horizon_steps=horizon))
+    config = PredictorConfig(samples=samples, horizon_steps=horizon, fused=fused)
+    core = ScenePredictor.from_checkpoint(str(checkpoint), config)
     core.warm_up()  # as the node does before its first scene
     times = []
     for message in scenes[:30 + repeats]:
@@ -163,6 +165,8 @@ def main() -> int:
     parser.add_argument('--vehicles', type=int, default=6)
     parser.add_argument('--count', type=int, default=100, help='scenes in the latency phase (default 100)')
     parser.add_argument('--rate-seconds', type=float, default=4.0, help='seconds per rate in the rate phase')
+    parser.add_argument('--no-fused', action='store_true',
+                        help='run the node with fused:=false (the generic joint_rollout), the baseline')
     parser.add_argument('--json', action='store_true')
     args = parser.parse_args()
 
@@ -177,7 +181,8 @@ def main() -> int:
     predictor = subprocess.Popen(
         [sys.executable, '-m', 'nidm_ros.nodes.predictor', '--ros-args', '-p', f'checkpoint:={checkpoint}',
          '-p', f'samples:={args.samples}', '-p', f'horizon_steps:={args.horizon_steps}',
-         '-p', 'diagnostics_period:=0.5'], env=env, stdout=log, stderr=subprocess.STDOUT)
+         '-p', 'diagnostics_period:=0.5', '-p', f'fused:={"false" if args.no_fused else "true"}'],
+        env=env, stdout=log, stderr=subprocess.STDOUT)
     results: dict = {'model': str(checkpoint), 'samples': args.samples, 'horizon_steps': args.horizon_steps,
                      'vehicles': args.vehicles, 'cpu_count': os.cpu_count(), 'load_average': os.getloadavg()}
     bench = None
@@ -185,6 +190,8 @@ def main() -> int:
         scenes = make_scenes(args.vehicles, args.count + 40, seed=11)
         core = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50))
         results['core_predict_ms'] = {'p50': 1e3 * float(np.median(core)), 'p99': 1e3 * float(np.quantile(core, 0.99))}
+        generic = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, 20, fused=False)
+        results['core_predict_generic_ms'] = {'p50': 1e3 * float(np.median(generic))}
         bench = Bench()
         if not bench.wait_for(lambda: bench.scenes.get_subscription_count() > 0, timeout=120):
             raise SystemExit('the predictor did not subscribe within 120 s:\n' + Path(log.name).read_text()[-2000:])
@@ -282,6 +289,9 @@ def main() -> int:
     print(f'  the node\'s compute_time p50 {node_ms["p50"]:.1f} ms; the core\'s predict() alone p50 '
           f'{core_ms["p50"]:.1f} ms, p99 {core_ms["p99"]:.1f} ms (DDS and the node add '
           f'{lat["p50"] - core_ms["p50"]:.1f} ms at p50, end-to-end / core = {lat["p50"] / core_ms["p50"]:.2f})')
+    generic_ms = results['core_predict_generic_ms']['p50']
+    print(f'  baseline: the core\'s predict() with the generic joint_rollout (fused=False) p50 {generic_ms:.1f} ms; '
+          f'fused / generic = {core_ms["p50"] / generic_ms:.3f}')
     for rate, row in results['rates'].items():
         print(f'  {rate:6.1f} Hz: {row["predicted"]}/{row["scenes"]} scenes predicted, '
               f'latency p99 {row["latency_ms_p99"]:.1f} ms')

@@ -121,3 +121,16 @@ def test_warm_up_leaves_the_predictor_as_it_was(nidm):
     assert [f.vehicle_id for f in first.vehicles] == [f.vehicle_id for f in again.vehicles]
     for x, y in zip(first.vehicles, again.vehicles):
         np.testing.assert_array_equal(x.position, y.position)
+
+
+def test_fifty_vehicles_are_predicted_jointly_without_collisions(nidm):
+    policy, info = nidm
+    p = ScenePredictor(policy, info.scaler, info.sim_config, 30, PredictorConfig(samples=4, horizon_steps=30))
+    platoon = [vehicle(i, 1200.0 - 24.0 * i, speed=18.0) for i in range(50)]
+    for t in range(3):
+        p.update(scene(t, [dataclasses.replace(v, position=v.position + 1.8 * t) for v in platoon]))
+    forecast = {f.vehicle_id: f for f in p.predict().vehicles}
+    assert len(forecast) == 50
+    for i in range(1, 50):  # each follower stays behind its predicted leader, sample by sample
+        gap = forecast[i - 1].position - forecast[i].position - 5.0
+        assert gap.min() > 0.0
