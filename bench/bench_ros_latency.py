@@ -263,6 +263,8 @@ def main() -> int:
                                'latency_ms_p99': float(np.quantile(over, 0.99)) if len(over) else float('nan'),
                                'published_hz': count / publishing,
                                'latency_ms_p50_first_quarter': early, 'latency_ms_p50_last_quarter': late,
+                               'node_compute_time_ms_p50': float(np.median([r[2] for r in bench.received]) * 1e3)
+                               if bench.received else float('nan'),
                                'rss_mib_before': rss_before, 'rss_mib_after': rss_after,
                                'dropped_reported': bench.diagnostics.get('scenes_dropped', '')}
     finally:
@@ -301,7 +303,8 @@ def main() -> int:
     print(f'overload {o["rate_hz"]:g} Hz for 10 s (published at {o["published_hz"]:.0f} Hz): {o["predicted"]}/'
           f'{o["scenes"]} scenes predicted (the newest each time), latency p50 {o["latency_ms_p50"]:.1f} ms, p99 '
           f'{o["latency_ms_p99"]:.1f} ms, p50 of the first / last quarter {o["latency_ms_p50_first_quarter"]:.1f} / '
-          f'{o["latency_ms_p50_last_quarter"]:.1f} ms; predictor RSS '
+          f'{o["latency_ms_p50_last_quarter"]:.1f} ms, the node\'s compute_time p50 {o["node_compute_time_ms_p50"]:.1f} ms; '
+          f'predictor RSS '
           f'{o["rss_mib_before"]:.0f} -> {o["rss_mib_after"]:.0f} MiB '
           f'({o["rss_mib_after"] / o["rss_mib_before"]:.2f}x); dropped as stale (diagnostics): {o["dropped_reported"]}')
     return 0

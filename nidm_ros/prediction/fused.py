@@ -36,7 +36,7 @@ from nidm_ros.prediction.joint import JointRollout
 from nidm_ros.sim.config import MAIN_LANE, RAMP_LANE, SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.idm import MIN_GAP_EPSILON
-from nidm_ros.sim.world import KEEP_LANE, MERGED, MERGING, MIN_TTM_SPEED, NO_VEHICLE, TrafficState
+from nidm_ros.sim.world import KEEP_LANE, MERGED, MERGING, MIN_TTM_SPEED, NO_VEHICLE, Neighbours, TrafficState
 
 # the kernel's parameter vector: constants of the road and the model, by position
 _DT, _RAMP_START, _RAMP_END, _MAIN_CENTER, _LANE_BOUNDARY, _LATERAL_SPEED, _ACCEL_CLIP, _SLOPE, _MASK_BEHIND = range(9)
@@ -227,7 +227,7 @@ def _nidm_step(t, position, speed, lateral, length, prev_accel, neighbours, row_
 # ----------------------------------------------------------------------------------------------
 # the kernel
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)  # nogil: the node's scene callbacks run on while it predicts
 def _rollout_kernel(position, speed, lateral, lane, merge_state, attended, exists, length, params, prev_accel,
                     row_world, row_slot, theta, context, w_features, w_hidden, b_hidden, w_out, b_out,
                     feature_mean, feature_std, fill, hold, target_speed, merge_first, has_merge_first,
@@ -463,6 +463,26 @@ def fused_joint_rollout(policy: DriverPolicy, scaler: Any, state: TrafficState, 
                         latent=latent.double().numpy(), rows=rows, cols=cols, network_steps=int(network_steps))
 
 
+@numba.njit(cache=True)
+def _all_neighbours(x, lane, merge_state, exists, ramp_end, out):
+    for w in range(x.shape[0]):
+        _neighbours(x[w], lane[w], merge_state[w], exists[w], ramp_end, out[w])
+
+
+def find_neighbours(state: TrafficState, drivers: Drivers, sim_config: SimConfig) -> Neighbours:
+    """
+    `nidm_ros.sim.world.find_neighbours` with the kernel's per-vehicle search: the same result
+    (tested), without the ~40 small numpy calls, for the predictor's scene callback.
+    """
+    out = np.empty(state.position.shape + (6,), dtype=np.int64)
+    _all_neighbours(np.ascontiguousarray(state.position, dtype=np.float64),
+                    np.ascontiguousarray(state.lane, dtype=np.int64),
+                    np.ascontiguousarray(state.merge_state, dtype=np.int64),
+                    np.ascontiguousarray(drivers.exists, dtype=np.bool_), float(sim_config.road.ramp_end), out)
+    leader, leader_main, leader_ramp, follower_main, follower_ramp, merger = np.moveaxis(out, -1, 0)
+    return Neighbours(leader, leader_main, leader_ramp, follower_main, follower_ramp, merger)
+
+
 def warm_up(policy: DriverPolicy | None = None, scaler: Any = None, sim_config: SimConfig | None = None) -> float:
     """
     Compile the kernel (or load it from numba's cache) by running it once on a tiny scene: two
@@ -499,7 +519,8 @@ def warm_up(policy: DriverPolicy | None = None, scaler: Any = None, sim_config: 
     fused_joint_rollout(policy, scaler, state, drivers, np.zeros((1, 3)), np.array([[False, True, False]]),
                         np.zeros((1, 30, 13)), 2, 3, sim_config, hold=np.array([True, False, False]),
                         target_speed=np.full((3, 3), np.nan), merge_first=np.zeros(3, bool), generator_seed=None)
+    find_neighbours(state, drivers, sim_config)
     return time.perf_counter() - started
 
 
-__all__ = ['DRIVER_COLUMNS', 'fused_joint_rollout', 'supports', 'warm_up']
+__all__ = ['DRIVER_COLUMNS', 'find_neighbours', 'fused_joint_rollout', 'supports', 'warm_up']

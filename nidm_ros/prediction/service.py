@@ -33,7 +33,7 @@ from nidm_ros.prediction import fused
 from nidm_ros.prediction.joint import joint_rollout
 from nidm_ros.sim.config import DRIVER_PARAMETERS, MAIN_LANE, RAMP_LANE, SimConfig
 from nidm_ros.sim.drivers import Drivers
-from nidm_ros.sim.world import KEEP_LANE, MERGED, MERGING, NO_VEHICLE, TrafficState, find_neighbours  # noqa: F401
+from nidm_ros.sim.world import KEEP_LANE, MERGED, MERGING, NO_VEHICLE, TrafficState  # noqa: F401
 
 METHOD_MODEL, METHOD_PLAN, METHOD_CONSTANT_SPEED, METHOD_SIMULATOR = 0, 1, 2, 4
 """How a vehicle was predicted (the VehiclePrediction.METHOD_* values)."""
@@ -206,7 +206,7 @@ class ScenePredictor:
         self._last, self._last_valid, self._last_world = scene, valid, None
         if valid:
             state, drivers = self._world(valid)
-            neighbours = find_neighbours(state, drivers, self.sim_config)
+            neighbours = fused.find_neighbours(state, drivers, self.sim_config)  # = sim.world.find_neighbours
             self._last_world = (state, drivers, neighbours)
             prev = np.array([[v.accel for v in valid]])
             channels = state_channels(state, drivers, neighbours, prev)[0]  # (V, C)

@@ -56,6 +56,19 @@ def test_nidm_rollout_equals_the_generic_joint_rollout(nidm, steps):
     assert (compiled.rows == generic.rows).all() and (compiled.cols == generic.cols).all()
 
 
+def test_the_neighbour_search_is_the_simulators():
+    config, state, drivers, _ = traffic_at(0, episodes=24, seed=9)
+    compared = 0
+    for _ in range(160):  # the whole approach, merge and pass of every episode
+        expected = find_neighbours(state, drivers, config)
+        got = fused.find_neighbours(state, drivers, config)
+        for name, values in expected._asdict().items():  # of the vehicles that exist (the rest is padding)
+            np.testing.assert_array_equal(getattr(got, name)[drivers.exists], values[drivers.exists], err_msg=name)
+        compared += int((expected.merger != NO_VEHICLE).sum())
+        state, _ = step(state, drivers, config)
+    assert compared > 100  # mergers were found, not only empty results compared
+
+
 def test_the_merges_and_yields_of_the_simulator_are_reproduced_exactly(nidm):
     # nothing driven by NIDM: the kernel must be the simulator's step, merges and attention included
     policy, info = nidm
