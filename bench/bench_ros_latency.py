@@ -303,9 +303,8 @@ def main() -> int:
     print(f'overload {o["rate_hz"]:g} Hz for 10 s (published at {o["published_hz"]:.0f} Hz): {o["predicted"]}/'
           f'{o["scenes"]} scenes predicted (the newest each time), latency p50 {o["latency_ms_p50"]:.1f} ms, p99 '
           f'{o["latency_ms_p99"]:.1f} ms, p50 of the first / last quarter {o["latency_ms_p50_first_quarter"]:.1f} / '
-          f'{o["latency_ms_p50_last_quarter"]:.1f} ms, the node\'s compute_time p50 {o["node_compute_time_ms_p50"]:.1f} ms; '
-          f'predictor RSS '
-          f'{o["rss_mib_before"]:.0f} -> {o["rss_mib_after"]:.0f} MiB '
+          f'{o["latency_ms_p50_last_quarter"]:.1f} ms, the node\'s compute_time p50 '
+          f'{o["node_compute_time_ms_p50"]:.1f} ms; predictor RSS {o["rss_mib_before"]:.0f} -> {o["rss_mib_after"]:.0f} MiB '
           f'({o["rss_mib_after"] / o["rss_mib_before"]:.2f}x); dropped as stale (diagnostics): {o["dropped_reported"]}')
     return 0
 
