@@ -305,7 +305,8 @@ def main() -> int:
           f'{o["latency_ms_p99"]:.1f} ms, p50 of the first / last quarter {o["latency_ms_p50_first_quarter"]:.1f} / '
           f'{o["latency_ms_p50_last_quarter"]:.1f} ms, the node\'s compute_time p50 '
           f'{o["node_compute_time_ms_p50"]:.1f} ms; predictor RSS {o["rss_mib_before"]:.0f} -> '
-          f'{o["rss_mib_after"]:.0f} MiB ({o["rss_mib_after"] / o["rss_mib_before"]:.2f}x); dropped as stale (diagnostics): {o["dropped_reported"]}')
+          f'{o["rss_mib_after"]:.0f} MiB ({o["rss_mib_after"] / o["rss_mib_before"]:.2f}x); '
+          f'dropped as stale (diagnostics): {o["dropped_reported"]}')
     return 0
 
 
