@@ -67,6 +67,12 @@ class PredictorStatistics:
             self.dropped += 1
             self.period['dropped'] += 1
 
+    def overflow(self, scenes: int) -> None:
+        """Count scenes dropped unread because more than the inbox holds arrived at once."""
+        self.received += scenes
+        self.dropped += scenes
+        self.period['dropped'] += scenes
+
     def prediction(self, latency: float) -> None:
         """Count one published prediction [s from scene receipt]."""
         self.predicted += 1

@@ -9,9 +9,11 @@ optional: the planner's candidate trajectory of the merging vehicle). Publishes
 subscribes) and /diagnostics (diagnostic_msgs/DiagnosticArray: latency, dropped scenes,
 rejected vehicles and plans with reasons, history resets).
 
-Every scene updates the histories (in the subscription callback, about a millisecond); a
-worker thread predicts the newest scene from a snapshot. Scenes that arrive while it works are
-never predicted (counted as dropped, stale), so latency and memory stay bounded under any load.
+The subscription callback only queues each scene (at most INBOX scenes; older ones are dropped
+and counted); a worker thread takes all queued scenes, updates the histories with every one of
+them (about 0.3 ms each) and predicts the newest. Scenes that arrive while it predicts are never
+predicted (counted as dropped, stale), so latency and memory stay bounded under any load, and
+the executor thread stays free for the next messages (the prediction kernel releases the GIL).
 Bad input (NaN, negative speeds, duplicate ids, time going backwards, ...) is left out with a
 reason by the core; the node keeps publishing for the rest.
 
@@ -26,6 +28,7 @@ Examples:
 
 from __future__ import annotations
 
+import collections
 import sys
 import threading
 import time
@@ -43,6 +46,10 @@ from nidm_ros.nodes.lifecycle import run_node
 from nidm_ros.nodes.params import declare_config
 from nidm_ros.prediction.service import PredictorConfig, ScenePredictor, check_plan
 from nidm_ros.sim.config import ConfigError
+
+INBOX = 200
+"""Scenes queued for the worker at most (20 s at 10 Hz); beyond, the oldest are dropped."""
+
 
 @dataclass(frozen=True)
 class PredictorOptions:
@@ -78,7 +85,8 @@ class PredictorNode(Node):
         self._lock = threading.RLock()
         """Guards the core's histories, the newest scene and the statistics."""
         self._wake = threading.Condition(self._lock)
-        self._newest = None  # (header, receipt perf_counter, plan) of the newest scene not yet predicted
+        self._inbox = collections.deque()  # (message, receipt perf_counter, plan) of scenes not yet read
+        self._overflow = 0  # scenes dropped from a full inbox, not yet counted
         self._plan = None
         self._stop = threading.Event()
 
@@ -100,20 +108,27 @@ class PredictorNode(Node):
     # -- input ---------------------------------------------------------------------------------
     def _on_scene(self, message) -> None:
         received = time.perf_counter()
+        with self._lock:
+            if len(self._inbox) >= INBOX:
+                self._inbox.popleft()
+                self._overflow += 1
+            self._inbox.append((message, received, self._plan))
+            self._wake.notify()
+
+    def _update(self, message, stale: bool) -> bool:
+        """Record one scene in the core's histories (worker thread, lock held); False if unusable."""
         try:
             scene = scene_from_message(message)
         except (ValueError, TypeError, OverflowError) as error:
             self._error(f'scene not convertible: {error}')
-            return
-        with self._lock:
-            try:
-                report = self.core.update(scene)
-            except Exception as error:  # noqa: BLE001 - the node must survive any input
-                self._error(f'scene e{scene.episode} s{scene.step} not usable: {type(error).__name__}: {error}')
-                return
-            self.statistics.scene(scene.episode, scene.step, report, stale=self._newest is not None)
-            self._newest = (message.header, received, self._plan)
-            self._wake.notify()
+            return False
+        try:
+            report = self.core.update(scene)
+        except Exception as error:  # noqa: BLE001 - the node must survive any input
+            self._error(f'scene e{scene.episode} s{scene.step} not usable: {type(error).__name__}: {error}')
+            return False
+        self.statistics.scene(scene.episode, scene.step, report, stale=stale)
+        return True
 
     def _on_plan(self, message) -> None:
         plan = plan_from_message(message)
@@ -132,13 +147,22 @@ class PredictorNode(Node):
     def _work(self) -> None:
         while not self._stop.is_set():
             with self._wake:
-                while self._newest is None and not self._stop.is_set():
+                while not self._inbox and not self._stop.is_set():
                     self._wake.wait(timeout=0.5)
                 if self._stop.is_set():
                     return
-                header, received, plan = self._newest
-                core = self.core.snapshot()  # the newest scene and its histories, as of now
-                self._newest = None
+                if self._overflow:
+                    self.statistics.overflow(self._overflow)
+                    self._overflow = 0
+                newest = None  # (header, receipt, plan) of the newest usable scene
+                while self._inbox:  # every scene feeds the histories; only the newest is predicted
+                    message, received, plan = self._inbox.popleft()
+                    if self._update(message, stale=bool(self._inbox)):
+                        newest = (message.header, received, plan)
+                core = self.core  # only this thread changes it; the diagnostics timer only reads
+            if newest is None:
+                continue
+            header, received, plan = newest
             try:
                 forecast = core.predict(plan)
                 if self.options.frame_id:
