@@ -188,7 +188,8 @@ def main() -> int:
     bench = None
     try:
         scenes = make_scenes(args.vehicles, args.count + 40, seed=11)
-        core = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50))
+        core = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50),
+                           fused=not args.no_fused)  # the core as the node runs it
         results['core_predict_ms'] = {'p50': 1e3 * float(np.median(core)), 'p99': 1e3 * float(np.quantile(core, 0.99))}
         generic = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, 20, fused=False)
         results['core_predict_generic_ms'] = {'p50': 1e3 * float(np.median(generic))}
