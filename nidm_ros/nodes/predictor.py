@@ -18,7 +18,7 @@ Bad input (NaN, negative speeds, duplicate ids, time going backwards, ...) is le
 reason by the core; the node keeps publishing for the rest.
 
 Parameters: the fields of nidm_ros.prediction.service.PredictorConfig (model, checkpoint,
-samples, horizon_steps, max_vehicles, seed) and of PredictorOptions below.
+samples, horizon_steps, max_vehicles, seed, fused) and of PredictorOptions below.
 
 Examples:
   ros2 run nidm_ros predictor
