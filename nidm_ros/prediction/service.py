@@ -16,7 +16,6 @@ Who is predicted how:
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from collections import deque
@@ -218,16 +217,6 @@ class ScenePredictor:
             for gone in set(self._history) - seen:  # a vehicle that left the scene starts afresh
                 del self._history[gone]
         return report
-
-    def snapshot(self) -> 'ScenePredictor':
-        """
-        A copy to `predict` from while `update` goes on in another thread: it shares the model and
-        holds copies of the histories and the last scene (a few kB), so neither disturbs the other.
-        """
-        other = copy.copy(self)
-        other._history = {k: deque(v, maxlen=v.maxlen) for k, v in self._history.items()}
-        other._last_valid = list(self._last_valid)
-        return other
 
     def _check(self, vehicles: tuple[VehicleObservation, ...], report: InputReport) -> list[VehicleObservation]:
         counts: dict[int, int] = {}
