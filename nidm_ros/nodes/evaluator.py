@@ -95,6 +95,8 @@ class EvaluatorNode(Node):
 
     def _discover(self) -> None:
         """Subscribe to wanted topics that have appeared since the last look (ours at once)."""
+        if not rclpy.ok(context=self.context):  # shutting down: the graph can no longer be queried
+            return
         known = topics.known_topics()
         for name in self.wanted:
             if name in known and name not in self._recording and name not in self._problems:

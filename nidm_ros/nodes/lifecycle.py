@@ -37,6 +37,11 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
     except errors as error:
         print(f'{name}: {error}', file=sys.stderr)
         code = 2
+    except Exception:  # noqa: BLE001
+        # a callback that was running when SIGINT/SIGTERM shut the context down fails on the now
+        # invalid context (e.g. RCLError from a graph query): that is the shutdown, not a fault
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
