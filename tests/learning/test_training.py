@@ -22,6 +22,21 @@ def loss_on(policy, data, context, index):
         return float(policy.loss(data.batch(index), context)['loss'])
 
 
+def fit(policy, data, context, batch_size: int, steps: int = 200, kl_warmup_steps: int = 0) -> None:
+    """Adam on random training batches, the KL weight rising over the first kl_warmup_steps."""
+    optimiser = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    generator = torch.Generator().manual_seed(0)
+    for step in range(steps):
+        index = data.train_index[torch.randint(len(data.train_index), (batch_size,), generator=generator)]
+        if kl_warmup_steps:
+            context.kl_scale = min(1.0, step / kl_warmup_steps)
+        loss = policy.loss(data.batch(index), context)['loss']
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+    context.kl_scale = 1.0
+
+
 @pytest.mark.parametrize('model_name', ['nidm', 'cvae'])
 def test_a_few_hundred_rollout_steps_cut_the_loss_by_a_clear_factor(model_name, short_dataset, short_data,
                                                                      short_context):
@@ -29,16 +44,7 @@ def test_a_few_hundred_rollout_steps_cut_the_loss_by_a_clear_factor(model_name, 
     policy = tiny_policy(model_name, dataset, seed=1)
     fixed = data.train_index[:256]
     before = loss_on(policy, data, context, fixed)
-    optimiser = torch.optim.Adam(policy.parameters(), lr=3e-3)
-    generator = torch.Generator().manual_seed(0)
-    for step in range(200):
-        index = data.train_index[torch.randint(len(data.train_index), (64,), generator=generator)]
-        context.kl_scale = min(1.0, step / 50)
-        loss = policy.loss(data.batch(index), context)['loss']
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-    context.kl_scale = 1.0
+    fit(policy, data, context, batch_size=64, kl_warmup_steps=50)
     after = loss_on(policy, data, context, fixed)
     assert after < before / 3, (before, after)
 
@@ -50,14 +56,7 @@ def test_likelihood_training_raises_the_likelihood_of_the_data(model_name, short
     policy = tiny_policy(model_name, dataset, seed=1)
     fixed = data.train_index[:512]
     before = loss_on(policy, data, context, fixed)
-    optimiser = torch.optim.Adam(policy.parameters(), lr=3e-3)
-    generator = torch.Generator().manual_seed(0)
-    for _ in range(200):
-        index = data.train_index[torch.randint(len(data.train_index), (128,), generator=generator)]
-        loss = policy.loss(data.batch(index), context)['loss']
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
+    fit(policy, data, context, batch_size=128)
     after = loss_on(policy, data, context, fixed)
     assert after < before - 0.5, (before, after)  # NLL in nats per action: e^0.5 ≈ 1.6 times likelier
 
