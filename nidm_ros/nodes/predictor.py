@@ -11,9 +11,10 @@ rejected vehicles and plans with reasons, history resets).
 
 The subscription callback only queues each scene (at most INBOX scenes; older ones are dropped
 and counted); a worker thread takes all queued scenes, updates the histories with every one of
-them (a fraction of a millisecond each) and predicts the newest. Scenes that arrive while it predicts are never
-predicted (counted as dropped, stale), so latency and memory stay bounded under any load, and
-the executor thread stays free for the next messages (the prediction kernel releases the GIL).
+them (a fraction of a millisecond each) and predicts the newest. Scenes that arrive while it
+predicts are never predicted (counted as dropped, stale), so latency and memory stay bounded
+under any load, and the executor thread stays free for the next messages (the prediction kernel
+releases the GIL).
 Bad input (NaN, negative speeds, duplicate ids, time going backwards, ...) is left out with a
 reason by the core; the node keeps publishing for the rest.
 
