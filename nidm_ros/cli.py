@@ -26,7 +26,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'simulate': ('nidm_ros.commands.simulate', 'simulate ramp-merge episodes and print or save them'),
     'dataset': ('nidm_ros.commands.dataset', 'build the training dataset (windows, split, scaler)'),
     'plot-episode': ('nidm_ros.commands.plot_episode', 'draw one episode as a time-position diagram'),
-    'train': ('nidm_ros.learning.train', 'train NIDM or a baseline and save a checkpoint'),
+    'train': ('nidm_ros.commands.train', 'train NIDM or a baseline and save a checkpoint'),
     'evaluate': ('nidm_ros.commands.evaluate', 'evaluate the models (seeds, scenarios, protocols), write the report'),
     'analyze': ('nidm_ros.commands.analyze', 'analyze a recorded bag: RWSE, calibration, collisions, attention'),
     'demo': ('nidm_ros.commands.demo', 'run the main pipeline: simulator, predictor, evaluator, analysis'),

@@ -6,20 +6,12 @@ its own actions, the other vehicles teacher-forced from the data): L_a + L_x + Î
 linear KL warm-up. MLP, LSTM and Latent-MLP learn one-step action likelihoods. Validation runs
 after every epoch; the checkpoint with the lowest validation loss is kept. Next to the
 checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv (per step) and <name>_loss.png.
-
-Runs on more processes with torchrun (gloo; one node, loopback only by default):
-  GLOO_SOCKET_IFNAME=lo torchrun --nproc-per-node 2 --master-addr 127.0.0.1 --master-port 29500 \
-      -m nidm_ros.cli train --model nidm ...
---batch-size is the global batch, split over the processes (each takes its share of every batch).
-
-Examples:
-  nidm train --model nidm --dataset data/dataset.npz --out models/nidm.pt --epochs 6 --seed 2021
-  nidm train --model mlp --epochs 20 --set hidden=64
+`nidm train` (nidm_ros.commands.train) is the command line of `train`; with torchrun, the
+processes share every batch (`_distributed`).
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import hashlib
@@ -37,16 +29,13 @@ import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 
-from nidm_ros.configuration import ConfigError, Validated, with_overrides
-from nidm_ros.data.dataset import Dataset, DatasetError
+from nidm_ros.configuration import ConfigError, Validated
+from nidm_ros.data.dataset import DatasetError
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.checkpoint import save_checkpoint, update_metrics
 from nidm_ros.learning.nidm import LatentRolloutPolicy
 from nidm_ros.learning.objective import LossContext, Objective
-from nidm_ros.learning.registry import LEARNED_MODELS, build_policy, default_config
-
-DEFAULT_DATASET = Path('data/dataset.npz')
-
+from nidm_ros.learning.registry import build_policy, default_config
 
 @dataclass(frozen=True)
 class TrainConfig(Validated):
@@ -277,7 +266,8 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         bar.close()
     if not best_epoch:  # NaN or inf at every epoch: nothing was worth keeping, and nothing was written
         raise TrainingError(f'{model_name}: no epoch gave a finite validation loss (last: '
-                            f'{epoch_rows[-1]["val_loss"] if epoch_rows else math.nan}); no checkpoint written to {out}')
+                            f'{epoch_rows[-1]["val_loss"] if epoch_rows else math.nan}); '
+                            f'no checkpoint written to {out}')
     if rank == 0:
         _plot(paths['plot'], model_name, step_rows, epoch_rows)
         _record_final(out, epoch_rows, seconds)
@@ -356,49 +346,3 @@ def _plot(path: Path, model_name: str, step_rows: list[dict[str, float]], epoch_
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-# ----------------------------------------------------------------------------------------------
-# command line
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument('--model', required=True, choices=sorted(LEARNED_MODELS), help='which model to train')
-    parser.add_argument('--dataset', type=Path, default=DEFAULT_DATASET, help=f'dataset file (default {DEFAULT_DATASET})')
-    parser.add_argument('--out', type=Path, default=None, help='checkpoint file (default models/<model>.pt)')
-    defaults = TrainConfig()
-    for f in dataclasses.fields(TrainConfig):
-        value = getattr(defaults, f.name)
-        parser.add_argument('--' + f.name.replace('_', '-'), type=type(value), default=value,
-                            help=f'(default {value})')
-    parser.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
-                        help='override a model configuration field, e.g. --set latent_dim=3 (repeatable)')
-    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
-
-
-def run(args: argparse.Namespace) -> int:
-    from nidm_ros.cli import CommandError
-
-    try:
-        config = TrainConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)})
-    except ConfigError as error:
-        raise CommandError(str(error)) from None
-    dataset = Dataset.load(args.dataset)
-    data = WindowData(dataset)
-    model_config = default_config(args.model, dataset.sim_config)
-    if args.overrides:
-        try:
-            model_config = with_overrides(model_config, args.overrides)
-        except ConfigError as error:
-            raise CommandError(f'--set: {error}') from None
-    out = args.out or Path('models') / f'{args.model}.pt'
-    try:
-        result = train(args.model, data, out, config, model_config, progress=not args.no_progress,
-                       dataset_path=args.dataset)
-    except TrainingError as error:
-        raise CommandError(str(error)) from None
-    if int(os.environ.get('RANK', '0')) == 0:
-        print(f'{args.model}: best validation loss {result.best_val_loss:.4f} at epoch {result.best_epoch}, '
-              f'{result.steps} steps in {result.seconds / 60:.1f} min -> {result.checkpoint}')
-    if dist.is_initialized():
-        dist.destroy_process_group()
-    return 0
