@@ -1,9 +1,11 @@
 """
-Configuration of the SUMO world: its drivers' car-following and lane-change models.
+Configuration of the SUMO world: its drivers' car-following and lane-change models, and its network.
 
 The road, the drivers' ψ-drawn parameters and the scenario stay those of `nidm_ros.sim.config`
 (one SimConfig describes both worlds); SumoConfig holds only what SUMO adds: which of its models
-drive, and their imperfections. Every default lives here.
+drive, and their imperfections. SumoScenario says which network the world runs on (the
+project's own, or a user's .sumocfg) and which of its edges and lanes are the main road and the
+ramp. Every default lives here.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from nidm_ros.configuration import Validated
 from nidm_ros.sim.config import ConfigError, ParameterRange, SimConfig
 
 CAR_FOLLOWING_MODELS = ('EIDM', 'Krauss', 'IDM')
@@ -21,8 +24,70 @@ LANE_CHANGE_MODELS = ('LC2013',)
 """SUMO lane-change models this world can use (SL2015 needs the sublane model, not wired here)."""
 
 
+MAIN_ROUTE = ('main_in', 'merge', 'main_out', 'tail')
+"""Edges a main-road vehicle drives in the project's network, in order."""
+RAMP_ROUTE = ('ramp_in', 'merge', 'main_out', 'tail')
+"""Edges an on-ramp vehicle drives in the project's network, in order."""
+ACCELERATION_LANE = 'merge_0'
+"""The lane of the project's network that ends hard at the ramp's end."""
+MAIN_ROAD_END_EDGE = 'main_out'
+"""The edge of the project's network whose end is the end of the simulated main road (main_length)."""
+
+
 class SumoError(ConfigError):
     """SUMO could not build or run the world; the message says why."""
+
+
+@dataclass(frozen=True)
+class SumoScenario(Validated):
+    """
+    The network the SUMO world runs on, and which of its edges and lanes are the main road and the ramp.
+
+    The defaults are the project's own network (nidm_ros/sumo/network/, built by netconvert). A
+    user's network comes as a .sumocfg whose net-file SUMO runs (its routes are not used: the
+    vehicles are the episodes' drivers, drawn from ψ) with the edges its main-road and on-ramp
+    vehicles drive. What the network must look like is in docs/sumo.md ("Your own SUMO scenario").
+    """
+
+    config: str = ''
+    """A .sumocfg file whose net-file is the network ('': the project's own ramp network)."""
+    main_edges: tuple[str, ...] = MAIN_ROUTE
+    """Edges a main-road vehicle drives, in order, from the start of the road to beyond its end."""
+    ramp_edges: tuple[str, ...] = RAMP_ROUTE
+    """Edges an on-ramp vehicle drives, in order, through the acceleration lane onto the main road."""
+    acceleration_lane: str = ACCELERATION_LANE
+    """The lane (edge_index) beside the main road that ramp vehicles merge from; it must end hard."""
+    main_end_edge: str = MAIN_ROAD_END_EDGE
+    """The main-road edge whose end is the end of the simulated main road (road.main_length)."""
+
+    @property
+    def own_network(self) -> bool:
+        """Whether this is the project's own network (no .sumocfg given)."""
+        return not self.config
+
+    def validate(self) -> 'SumoScenario':
+        """Raise ConfigError for a mapping that cannot describe a ramp merge; return self."""
+        for name in ('main_edges', 'ramp_edges'):
+            edges = getattr(self, name)
+            if not edges or not all(isinstance(e, str) and e for e in edges) or len(set(edges)) != len(edges):
+                raise ConfigError(f'sumo {name}: must be distinct edge ids, in driving order, got {list(edges)}')
+        edge, _, index = self.acceleration_lane.rpartition('_')
+        if not edge or not index.isdigit():
+            raise ConfigError(f'sumo acceleration_lane: must be a lane id <edge>_<index>, '
+                              f'got {self.acceleration_lane!r}')
+        if edge not in self.ramp_edges:
+            raise ConfigError(f'sumo acceleration_lane: its edge {edge!r} is not one of ramp_edges '
+                              f'{list(self.ramp_edges)}')
+        if self.main_end_edge not in self.main_edges or self.main_end_edge not in self.ramp_edges:
+            raise ConfigError(f'sumo main_end_edge: {self.main_end_edge!r} must be one of main_edges and '
+                              'of ramp_edges (the main road after the merge)')
+        if self.config and not self.config.endswith('.sumocfg'):
+            raise ConfigError(f'sumo config: {self.config!r} is not a .sumocfg file')
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data, for metadata."""
+        return dataclasses.asdict(self)
 
 
 @dataclass(frozen=True)

@@ -10,10 +10,12 @@ whichever process runs it and whatever else runs, because its spawn and SUMO's s
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Iterable
 
 import numpy as np
@@ -22,7 +24,7 @@ from numpy.typing import NDArray
 from nidm_ros.sim.config import ConfigError, SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import EpisodeLog
-from nidm_ros.sumo.config import SumoConfig, SumoError
+from nidm_ros.sumo.config import SumoConfig, SumoError, SumoScenario
 from nidm_ros.sumo.net import RampNetwork
 from nidm_ros.sim.world import NO_VEHICLE, TrafficState, footprints_overlap
 from nidm_ros.sumo.world import SumoEpisode, interaction_labels, merge_decisions
@@ -78,24 +80,26 @@ def run_episode(config: SimConfig, seed: int, index: int, steps: int, sumo: Sumo
     return {name: log[name].astype(dtype)[None] for name, dtype in LOGGED_STATE + LOGGED_RECORD}, drivers
 
 
-def _run_chunk(config: SimConfig, sumo: SumoConfig, seed: int, indices: list[int],
-               steps: int) -> list[tuple[dict[str, NDArray], Drivers]]:
-    network = RampNetwork.load()
+def _run_chunk(config: SimConfig, sumo: SumoConfig, network: tuple[str, SumoScenario], seed: int,
+               indices: list[int], steps: int) -> list[tuple[dict[str, NDArray], Drivers]]:
+    network = RampNetwork.load(Path(network[0]), network[1])
     return [run_episode(config, seed, k, steps, sumo, network) for k in indices]
 
 
 def simulate(config: SimConfig, seed: int, episodes: int | Iterable[int], steps: int | None = None,
-             progress: bool = False, sumo: SumoConfig = SumoConfig(), workers: int | None = None) -> EpisodeLog:
+             progress: bool = False, sumo: SumoConfig = SumoConfig(), workers: int | None = None,
+             scenario: SumoScenario = SumoScenario()) -> EpisodeLog:
     """
     Simulate SUMO episodes and log every step, like `nidm_ros.sim.episodes.simulate`.
 
-    :param config: road, drivers and scenario (validated here).
+    :param config: road, drivers and scenario (validated here; the road becomes the network's, RampNetwork.fit).
     :param seed: the seed; episode k spawns from SeedSequence([seed, k]) as in the built-in world.
     :param episodes: a count n (indices 0..n−1) or explicit episode indices.
     :param steps: steps per episode; config.scenario.steps by default.
     :param progress: show a progress bar.
     :param sumo: SUMO's models and their parameters.
     :param workers: processes to use (default: one per available core).
+    :param scenario: the network and its mapping (the project's own by default).
     :return: the log, with the built-in log's arrays and dtypes.
     """
     config.validate()
@@ -106,8 +110,8 @@ def simulate(config: SimConfig, seed: int, episodes: int | Iterable[int], steps:
     n_steps = config.scenario.steps if steps is None else int(steps)
     if n_steps <= 0:
         raise ConfigError(f'simulate: steps must be positive, got {n_steps}')
-    network = RampNetwork.load()  # builds the cached network once, before any worker needs it
-    network.check(config.road)
+    network = RampNetwork.load(scenario=scenario)  # builds the cached network once, before any worker needs it
+    config = dataclasses.replace(config, road=network.fit(config.road))
     workers = max(1, min(available_cores() if workers is None else int(workers),
                          len(indices) // MIN_EPISODES_PER_PROCESS))
     bar = None
@@ -127,7 +131,8 @@ def simulate(config: SimConfig, seed: int, episodes: int | Iterable[int], steps:
             chunks = [indices[i:i + size] for i in range(0, len(indices), size)]
             with ProcessPoolExecutor(workers, mp_context=get_context('spawn')) as pool:
                 try:
-                    for done in pool.map(_run_chunk, *zip(*[(config, sumo, seed, c, n_steps) for c in chunks])):
+                    where = (str(network.path), scenario)
+                    for done in pool.map(_run_chunk, *zip(*[(config, sumo, where, seed, c, n_steps) for c in chunks])):
                         results.extend(done)
                         if bar is not None:
                             bar.update(len(done))

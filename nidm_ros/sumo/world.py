@@ -33,6 +33,7 @@ is a crash.
 from __future__ import annotations
 
 import atexit
+import dataclasses
 import os
 import shutil
 import tempfile
@@ -48,7 +49,7 @@ from nidm_ros.sim.world import (KEEP_LANE, MERGED, MERGING, NO_VEHICLE, Neighbou
                                 find_neighbours, footprints_overlap)
 from nidm_ros.sumo.config import SumoConfig, SumoError
 from nidm_ros.sumo.drivers import routes_xml, vehicle_id
-from nidm_ros.sumo.net import RAMP_LANES, RampNetwork, sumo_home
+from nidm_ros.sumo.net import RampNetwork, sumo_home
 
 SUMO_SEED_STREAM = 1
 """Episode k of seed s seeds SUMO's generator from SeedSequence([s, k, SUMO_SEED_STREAM])."""
@@ -166,18 +167,18 @@ class SumoEpisode:
         """
         Spawn episode index of seed exactly as the built-in world does, and start it in SUMO.
 
-        :param config: road, drivers and scenario (the road must be the network's).
+        :param config: road, drivers and scenario (the road becomes the network's, RampNetwork.fit).
         :param seed: the dataset or experiment seed.
         :param index: the episode index; the spawn draws from SeedSequence([seed, index]).
         :param sumo: SUMO's models and their parameters.
-        :param network: the generated network (RampNetwork.load() by default).
+        :param network: the network (RampNetwork.load(): the project's own, by default).
         """
         self._closed = True
         config.validate()
         sumo.validate(config)
-        self.config, self.sumo = config, sumo
         self.network = network if network is not None else RampNetwork.load()
-        self.network.check(config.road)
+        config = dataclasses.replace(config, road=self.network.fit(config.road))
+        self.config, self.sumo = config, sumo
         if _Simulation.busy:
             raise SumoError('another SUMO episode is open in this process (libsumo runs one simulation '
                             'per process): close it first')
@@ -228,7 +229,7 @@ class SumoEpisode:
                 position[0, slot], lateral[0, slot] = x - half, y
                 speed[0, slot] = vehicle.getSpeed(vid)
                 if ramp:
-                    if vehicle.getLaneID(vid) in RAMP_LANES:
+                    if vehicle.getLaneID(vid) in self.network.ramp_lanes:
                         lane[0, slot] = RAMP_LANE
                     bits = vehicle.getLaneChangeState(vid, 1)[0]
                     blocked_left[0, slot] = bool(bits & LCA_LEFT) and bool(bits & LCA_BLOCKED_BY_LEFT_FOLLOWER)
