@@ -87,8 +87,11 @@ class World:
         return BuiltinEpisode(self.config, seed, index)
 
     def describe(self) -> dict[str, Any]:
-        """The world in plain data, for metadata: its name and what it adds to SimConfig."""
-        return {'world': self.name, **describe(self.name, self.sumo_scenario)}
+        """The world in plain data, for metadata: its name, what it adds to SimConfig, SUMO's network file."""
+        described = {'world': self.name, **describe(self.name, self.sumo_scenario)}
+        if self.network is not None:
+            described['sumo_network'] = str(self.network.path)
+        return described
 
 
 def open_world(world: str, config: SimConfig, sumo_scenario: Any = None) -> World:
@@ -109,8 +112,11 @@ def open_world(world: str, config: SimConfig, sumo_scenario: Any = None) -> Worl
         SumoConfig().validate(config)
         network = RampNetwork.load(scenario=scenario)
         return World(world, dataclasses.replace(config, road=network.fit(config.road)), scenario, network)
-    if sumo_scenario is not None and not sumo_scenario.own_network:
-        raise ConfigError(f'a SUMO network ({sumo_scenario.config}) needs the SUMO world (world sumo)')
+    if sumo_scenario is not None:
+        from nidm_ros.sumo.config import SumoScenario
+        if sumo_scenario != SumoScenario():
+            raise ConfigError('a SUMO network or mapping (sumo_config, sumo_main_edges, ...) needs the SUMO world '
+                              '(world sumo)')
     return World(world, config)
 
 

@@ -34,3 +34,27 @@ def test_dataset_builds_from_sumo_episodes_and_records_its_world(tmp_path):
     assert loaded.config.world == 'sumo'
     assert loaded.meta['sumo_config'] == describe('sumo')['sumo_config']
     assert loaded.meta['sumo_version'] == describe('sumo')['sumo_version']
+
+
+@pytest.mark.parametrize('world', WORLDS)
+def test_an_opened_episode_steps_as_the_worlds_log(world):
+    from nidm_ros.worlds import open_episode
+
+    log = simulate(world, SimConfig(), 6, [3], steps=25)
+    episode = open_episode(world, SimConfig(), 6, 3)
+    try:
+        np.testing.assert_array_equal(episode.drivers.desired_speed, log.drivers.desired_speed)
+        for t in range(25):
+            np.testing.assert_allclose(episode.state.position[0], log.position[0, t], atol=1e-9)
+            state, record = episode.step()
+            np.testing.assert_allclose(record.accel[0], log.accel[0, t], atol=1e-9)
+            np.testing.assert_array_equal(record.leader[0], log.leader[0, t])
+    finally:
+        episode.close()
+
+
+def test_an_unknown_world_cannot_be_opened():
+    from nidm_ros.worlds import open_world
+
+    with pytest.raises(ConfigError, match="unknown world 'mars'; known: builtin, sumo"):
+        open_world('mars', SimConfig())

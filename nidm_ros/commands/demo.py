@@ -2,7 +2,8 @@
 The main job: the whole ROS 2 pipeline on the shipped model, then the analysis of its recording.
 
 Starts the evaluator (recording a bag), the predictor (the shipped NIDM unless --model or
---checkpoint say otherwise) and the simulator as three processes talking over DDS, runs a few
+--checkpoint say otherwise) and the simulator (the built-in world, or SUMO with --world sumo) as
+three processes talking over DDS, runs a few
 episodes faster than real time, stops predictor and evaluator with SIGINT (the evaluator closes
 the bag with every message it received), analyzes the bag (`nidm analyze`) and prints the RWSE,
 the collisions among the predicted rollouts and where the plots are. DDS stays on this machine
@@ -11,6 +12,7 @@ the collisions among the predicted rollouts and where the plots are. DDS stays o
 Examples:
   nidm demo
   nidm demo --episodes 5 --rate 20 --model cvae
+  nidm demo --world sumo                                          # SUMO's traffic, the same pipeline
   nidm demo --bag recordings/sample --episodes 3 --samples 10     # regenerate the sample recording
 """
 
@@ -25,12 +27,15 @@ from pathlib import Path
 
 from nidm_ros.cli import CommandError
 from nidm_ros.nodes.pipeline import PipelineError, run_pipeline
+from nidm_ros.worlds import WORLDS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `nidm demo`."""
     parser.add_argument('--episodes', type=int, default=3, help='episodes to simulate (default 3)')
     parser.add_argument('--steps', type=int, default=200, help='steps per episode (default 200, 20 s)')
+    parser.add_argument('--world', choices=WORLDS, default='builtin',
+                        help="the simulator's world: builtin (default) or sumo (Eclipse SUMO's drivers)")
     parser.add_argument('--seed', type=int, default=2023, help='simulator seed (default 2023, not the training seed)')
     parser.add_argument('--rate', type=float, default=10.0, help='real-time factor of the simulator (default 10)')
     parser.add_argument('--model', default='nidm', help='shipped model to predict with (default nidm)')
@@ -69,14 +74,15 @@ def run(args: argparse.Namespace) -> int:
     logs.mkdir(parents=True, exist_ok=True)
     bag = args.bag or out / 'bag'
     env = environment()
-    print(f'[demo] {args.episodes} episodes of {args.steps} steps at {args.rate:g}x real time; model {checkpoint}; '
+    print(f'[demo] {args.episodes} episodes of {args.steps} steps in the {args.world} world at {args.rate:g}x real '
+          f'time; model {checkpoint}; '
           f'ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, discovery on localhost; logs in {logs}/', flush=True)
     started = time.monotonic()
     try:
         run = run_pipeline(logs, env, evaluator={'output': str(bag), 'overwrite': True},
                            predictor={'checkpoint': str(checkpoint), 'samples': args.samples},
-                           simulator={'episodes': args.episodes, 'steps': args.steps, 'seed': args.seed,
-                                      'real_time_factor': args.rate},
+                           simulator={'world': args.world, 'episodes': args.episodes, 'steps': args.steps,
+                                      'seed': args.seed, 'real_time_factor': args.rate},
                            say=lambda text: print(f'[demo] {text}', flush=True))
     except PipelineError as error:
         raise CommandError(str(error)) from None

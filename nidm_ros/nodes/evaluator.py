@@ -8,7 +8,9 @@ nidm/scene is /nidm/scene by default), to nidm/predictions and to every other to
 nidm_msgs/msg/PredictionArray in its namespace as it appears (so several predictors are recorded
 side by side), optionally the markers, /diagnostics and /clock. Messages are taken serialized
 (no decoding) and written with their receive time as log time and their source time as publish
-time, as rosbag2 does.
+time, as rosbag2 does. The simulator's latched nidm/world (which world, SUMO's version and
+network) is recorded too and, decoded, into metadata.yaml's custom_data (`world`, and the whole
+description as JSON in `world_description`).
 
 Nothing received is lost: on SIGINT or SIGTERM the bag is closed with every message the node
 took; a completed chunk reaches the disk at least every `flush_interval` seconds, so after
@@ -23,6 +25,7 @@ Examples:
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import dataclass
@@ -49,7 +52,7 @@ class EvaluatorOptions(Validated):
     """Bag folder to create; '' gives recordings/run_<date>_<time> (relative to the working directory)."""
     overwrite: bool = False
     """Replace an existing bag folder (else an existing folder is an error)."""
-    topics: tuple[str, ...] = (topics.SCENE, topics.GROUND_TRUTH)
+    topics: tuple[str, ...] = (topics.SCENE, topics.GROUND_TRUTH, topics.WORLD)
     """Topics recorded whatever their type, as soon as they appear."""
     record_predictions: bool = True
     """Also record every topic of type nidm_msgs/msg/PredictionArray."""
@@ -105,6 +108,7 @@ class EvaluatorNode(Node):
             self.wanted = [self.resolve_topic_name(name) for name in wanted]
         except Exception as error:  # noqa: BLE001 - rclpy's InvalidTopicNameException and rcl errors
             raise ConfigError(f'evaluator: topics: {error}') from None
+        self._world_topic = self.resolve_topic_name(topics.WORLD)
         namespace = self.get_namespace().rstrip('/')
         self._namespace_prefix = namespace + '/'
         """PredictionArray topics are recorded by type only below this prefix (the node's namespace)."""
@@ -164,14 +168,29 @@ class EvaluatorNode(Node):
             self.get_logger().error(f'cannot record {name}: {error}')
             return
         self.counts[name] = 0
+        world = name == self._world_topic and type_name == topics.WORLD_TYPE
 
         def record(data: bytes, info: dict, topic: str = name) -> None:
             self.bag.write(topic, data, log_time_ns=info['received_timestamp'] or time.time_ns(),
                            publish_time_ns=info['source_timestamp'] or None)
             self.counts[topic] += 1
+            if world:
+                self._note_world(data, message_type)
 
         self._recording[name] = self.create_subscription(message_type, name, record, qos, raw=True)
         self.get_logger().info(f'recording {name} ({type_name})')
+
+    def _note_world(self, data: bytes, message_type: type) -> None:
+        """The simulator's world description into the bag's custom_data (a message that is no JSON object is kept as text)."""
+        from rclpy.serialization import deserialize_message
+
+        text = deserialize_message(data, message_type).data
+        try:
+            world = json.loads(text).get('world', '')
+        except (ValueError, AttributeError):
+            world = ''
+        self.bag.custom_data.update(world=str(world), world_description=text)
+        self.get_logger().info(f'the simulator runs the {world or "unknown"} world')
 
     def destroy_node(self) -> None:
         """Close the bag with every message taken so far, then the node."""

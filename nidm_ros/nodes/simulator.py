@@ -1,7 +1,10 @@
 """
 The simulator node: the ramp-merge world at 10 Hz (or faster), standing in for perception.
 
-Publishes every step the scene on nidm/scene (nidm_msgs/TrafficScene, header stamp = simulation
+The world is the built-in simulator (``world:=builtin``, nidm_ros.sim) or Eclipse SUMO
+(``world:=sumo``, nidm_ros.sumo), on the project's ramp network or on a user's
+(``sumo_config:=<file.sumocfg>`` with the ``sumo_*`` mapping of its edges); the node only steps
+the episode the world opens (nidm_ros.worlds) and converts what it returns. Publishes every step the scene on nidm/scene (nidm_msgs/TrafficScene, header stamp = simulation
 time, frame 'map'), the true drivers on nidm/ground_truth (nidm_msgs/GroundTruth, same header,
 with the episode index and the step within the episode) and the simulation time on /clock.
 Topic names are relative (in the node's namespace: /nidm/scene by default, /car1/nidm/scene
@@ -10,17 +13,25 @@ simulation time runs on across episodes (episode k's first scene is at k · step
 vehicle ids never repeat (episode · 1000 + slot), so a new episode is new vehicles.
 
 Parameters: those of SimulatorOptions below, every field of nidm_ros.sim.ScenarioConfig
-(vehicle_counts, ramp_vehicles, steps, ...) and of RoadConfig prefixed ``road.`` (road.dt, ...).
+(vehicle_counts, ramp_vehicles, steps, ...), of RoadConfig prefixed ``road.`` (road.dt, ...) and of
+nidm_ros.sumo.SumoScenario prefixed ``sumo_`` (sumo_config, sumo_main_edges, ...). On start it
+publishes the world it runs (JSON: world, SUMO version and models, network, road) once on
+nidm/world, latched, which the evaluator records into the bag's metadata.
 real_time_factor, frame_id, on_finish and linger can be changed while it runs (``ros2 param
 set``); every other parameter is read only.
 
 Examples:
   ros2 run nidm_ros simulator
   ros2 run nidm_ros simulator --ros-args -p episodes:=3 -p real_time_factor:=10.0 -p vehicle_counts:=[6]
+  ros2 run nidm_ros simulator --ros-args -p world:=sumo
+  ros2 run nidm_ros simulator --ros-args --params-file nidm_ros/sumo/network/long_ramp/long_ramp.yaml \
+      -p sumo_config:=nidm_ros/sumo/network/long_ramp/long_ramp.sumocfg
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import sys
 import time
 from dataclasses import dataclass
@@ -30,6 +41,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMessage
+from std_msgs.msg import String
 
 from nidm_ros.nodes import topics
 from nidm_ros.nodes.conversions import VEHICLE_ID_STRIDE, ground_truth_message, scene_message, set_stamp
@@ -37,8 +49,8 @@ from nidm_ros.nodes.runtime import run_node
 from nidm_ros.nodes.params import ConfigParameters, declare_config, require
 from nidm_ros.sim.config import ConfigError, RoadConfig, ScenarioConfig, SimConfig
 from nidm_ros.configuration import Validated
-from nidm_ros.sim.episodes import spawn
-from nidm_ros.sim.world import step
+from nidm_ros.sumo.config import SumoScenario
+from nidm_ros.worlds import check_world, open_world
 
 FAST_PERIOD = 0.001
 """Timer period when real_time_factor is 0 (as fast as possible) [s]."""
@@ -54,8 +66,11 @@ MAX_WAIT = 3600.0
 
 @dataclass(frozen=True)
 class SimulatorOptions(Validated):
-    """The simulator node's own parameters (besides the world's ScenarioConfig and RoadConfig)."""
+    """The simulator node's own parameters (besides the world's ScenarioConfig, RoadConfig and SumoScenario)."""
 
+    world: str = 'builtin'
+    """The world the episodes come from: 'builtin' (the project's simulator) or 'sumo' (Eclipse SUMO, on the
+    project's ramp network or on sumo_config's)."""
     seed: int = 0
     """Seed of the episodes, >= 0; episode k spawns from SeedSequence([seed, k]) as in `nidm simulate`."""
     episodes: int = 10
@@ -84,6 +99,7 @@ class SimulatorOptions(Validated):
 
     def validate(self) -> 'SimulatorOptions':
         """Raise ConfigError for values that cannot run."""
+        check_world(self.world)
         for name in ('seed', 'episodes', 'first_episode', 'wait_for_subscribers',
                      'wait_for_ground_truth_subscribers'):
             require('simulator', name, getattr(self, name), 0, 2 ** 63 - 1)
@@ -123,6 +139,9 @@ class SimulatorNode(Node):
         self._option_parameters = ConfigParameters(self, SimulatorOptions, dynamic=(
             'real_time_factor', 'frame_id', 'on_finish', 'linger'), apply=self._apply,
             check=lambda options: options.period(self.config.road.dt))
+        self.world = open_world(self.options.world, self.config, declare_config(self, SumoScenario, prefix='sumo_'))
+        self.config = self.world.config  # in SUMO, the network's road
+        self._runner = None
         if self.config.scenario.max_vehicles > VEHICLE_ID_STRIDE:
             raise ConfigError(f'simulator: at most {VEHICLE_ID_STRIDE} vehicles per episode (vehicle ids are '
                               f'episode * {VEHICLE_ID_STRIDE} + slot), got {self.config.scenario.max_vehicles}')
@@ -134,17 +153,20 @@ class SimulatorNode(Node):
             if self.options.publish_ground_truth else None
         self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK, topics.clock_qos()) \
             if self.options.publish_clock else None
+        self._world_publisher = self.create_publisher(String, topics.WORLD, topics.world_qos())
+        self._world_publisher.publish(String(data=json.dumps(
+            {**self.world.describe(), 'road': dataclasses.asdict(self.config.road)})))
         self._dt_ns = round(self.config.road.dt * 1e9)
         self._episode = self.options.first_episode
-        self._state = self._drivers = self._previous_accel = None
+        self._previous_accel = None
         self._global_step = 0
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._waiting_since = time.monotonic()
         self._timer = self.create_timer(period, self._tick, clock=self._steady)
         self._done = False
         self.get_logger().info(
-            f'{self._episodes_text()} of {self.config.scenario.steps} steps, seed {self.options.seed}, '
-            f'{self._rate_text()}; {self._scene.topic_name}')
+            f'{self._episodes_text()} of {self.config.scenario.steps} steps in the {self.world.name} world, seed '
+            f'{self.options.seed}, {self._rate_text()}; {self._scene.topic_name}')
 
     @property
     def options(self) -> SimulatorOptions:
@@ -172,12 +194,12 @@ class SimulatorNode(Node):
         return f'episodes {first}..{first + n - 1}' if n else f'episodes from {first} until stopped'
 
     def _tick(self) -> None:
-        if self._state is None:
+        if self._runner is None:
             if not self._ready():
                 return
             self._start_episode()
-        state, drivers = self._state, self._drivers
-        after, record = step(state, drivers, self.config)
+        state, drivers = self._runner.state, self._runner.drivers
+        after, record = self._runner.step()
         stamp_ns = self._global_step * self._dt_ns
         lateral_speed = (after.lateral - state.lateral) / self.config.road.dt  # over the step that follows
         scene = scene_message(state, drivers, self._previous_accel, lateral_speed, 0, self._episode, stamp_ns,
@@ -189,7 +211,7 @@ class SimulatorNode(Node):
         self._scene.publish(scene)
         if self._truth is not None:
             self._truth.publish(ground_truth_message(drivers, record, 0, scene.header, self._episode, self._step))
-        self._state, self._previous_accel = after, record.accel
+        self._previous_accel = record.accel
         self._step += 1
         self._global_step += 1
         if self._step >= self.config.scenario.steps:
@@ -212,15 +234,17 @@ class SimulatorNode(Node):
         return False
 
     def _start_episode(self) -> None:
-        self._state, self._drivers = spawn(self.config, self.options.seed, [self._episode])
-        self._previous_accel = self._state.position * 0.0
+        self._runner = self.world.episode(self.options.seed, self._episode)
+        drivers = self._runner.drivers
+        self._previous_accel = self._runner.state.position * 0.0
         self._step = 0
-        count = int(self._drivers.exists[0].sum())
+        count = int(drivers.exists[0].sum())
         self.get_logger().info(f'episode {self._episode}: {count} vehicles '
-                               f'({int((self._drivers.starts_on_ramp & self._drivers.exists)[0].sum())} on the ramp)')
+                               f'({int((drivers.starts_on_ramp & drivers.exists)[0].sum())} on the ramp)')
 
     def _end_episode(self) -> None:
-        self._state = None
+        self._runner.close()
+        self._runner = None
         self._episode += 1
         last = self.options.first_episode + self.options.episodes
         if self.options.episodes and self._episode >= last:
@@ -236,6 +260,13 @@ class SimulatorNode(Node):
         self._linger.cancel()
         if not self.finished.done():
             self.finished.set_result(True)
+
+    def destroy_node(self) -> None:
+        """End the episode in progress (SUMO's, too), then the node."""
+        if self._runner is not None:
+            self._runner.close()
+            self._runner = None
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> int:

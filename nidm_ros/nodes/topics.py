@@ -11,6 +11,7 @@ global by ROS convention (ROS time and the diagnostic aggregator read those name
 | /clock | rosgraph_msgs/Clock | best effort, keep last 1 (as rclcpp's ClockQoS) |
 | nidm/scene | nidm_msgs/TrafficScene | reliable, volatile, keep last 10 |
 | nidm/ground_truth | nidm_msgs/GroundTruth | reliable, volatile, keep last 10 |
+| nidm/world | std_msgs/String | reliable, transient local, keep last 1 (latched: JSON of the world) |
 | nidm/merge_plan | nidm_msgs/MergePlan | reliable, volatile, keep last 1 (subscribed) |
 | nidm/predictions | nidm_msgs/PredictionArray | reliable, volatile, keep last 1 (as Autoware's objects) |
 | nidm/prediction_markers | visualization_msgs/MarkerArray | reliable, volatile, keep last 1 |
@@ -24,6 +25,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 CLOCK = '/clock'
 SCENE = 'nidm/scene'
 GROUND_TRUTH = 'nidm/ground_truth'
+WORLD = 'nidm/world'
 MERGE_PLAN = 'nidm/merge_plan'
 PREDICTIONS = 'nidm/predictions'
 MARKERS = 'nidm/prediction_markers'
@@ -31,6 +33,7 @@ DIAGNOSTICS = '/diagnostics'
 
 SCENE_TYPE = 'nidm_msgs/msg/TrafficScene'
 GROUND_TRUTH_TYPE = 'nidm_msgs/msg/GroundTruth'
+WORLD_TYPE = 'std_msgs/msg/String'
 PREDICTIONS_TYPE = 'nidm_msgs/msg/PredictionArray'
 MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
 DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
@@ -52,6 +55,12 @@ def clock_qos() -> QoSProfile:
 def scene_qos() -> QoSProfile:
     """Scenes and ground truth: reliable, keep last 10 (a subscriber that falls behind loses the oldest)."""
     return reliable(10)
+
+
+def world_qos() -> QoSProfile:
+    """The simulator's world description: reliable, transient local, keep last 1 (a late subscriber gets it)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def prediction_qos() -> QoSProfile:
@@ -95,5 +104,6 @@ def message_class(type_name: str):
 def known_topics() -> dict[str, tuple[str, QoSProfile]]:
     """The project's own topics: name (relative, as the nodes use it) -> (type, the QoS its publisher offers)."""
     return {SCENE: (SCENE_TYPE, scene_qos()), GROUND_TRUTH: (GROUND_TRUTH_TYPE, scene_qos()),
+            WORLD: (WORLD_TYPE, world_qos()),
             PREDICTIONS: (PREDICTIONS_TYPE, prediction_qos()), MARKERS: (MARKERS_TYPE, prediction_qos()),
             DIAGNOSTICS: (DIAGNOSTICS_TYPE, diagnostics_qos()), CLOCK: (CLOCK_TYPE, clock_qos())}

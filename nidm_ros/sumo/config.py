@@ -70,19 +70,19 @@ class SumoScenario(Validated):
         for name in ('main_edges', 'ramp_edges'):
             edges = getattr(self, name)
             if not edges or not all(isinstance(e, str) and e for e in edges) or len(set(edges)) != len(edges):
-                raise ConfigError(f'sumo {name}: must be distinct edge ids, in driving order, got {list(edges)}')
+                raise ConfigError(f'sumo_{name}: must be distinct edge ids, in driving order, got {list(edges)}')
         edge, _, index = self.acceleration_lane.rpartition('_')
         if not edge or not index.isdigit():
-            raise ConfigError(f'sumo acceleration_lane: must be a lane id <edge>_<index>, '
+            raise ConfigError(f'sumo_acceleration_lane: must be a lane id <edge>_<index>, '
                               f'got {self.acceleration_lane!r}')
         if edge not in self.ramp_edges:
-            raise ConfigError(f'sumo acceleration_lane: its edge {edge!r} is not one of ramp_edges '
+            raise ConfigError(f'sumo_acceleration_lane: its edge {edge!r} is not one of ramp_edges '
                               f'{list(self.ramp_edges)}')
         if self.main_end_edge not in self.main_edges or self.main_end_edge not in self.ramp_edges:
-            raise ConfigError(f'sumo main_end_edge: {self.main_end_edge!r} must be one of main_edges and '
+            raise ConfigError(f'sumo_main_end_edge: {self.main_end_edge!r} must be one of main_edges and '
                               'of ramp_edges (the main road after the merge)')
         if self.config and not self.config.endswith('.sumocfg'):
-            raise ConfigError(f'sumo config: {self.config!r} is not a .sumocfg file')
+            raise ConfigError(f'sumo_config: {self.config!r} is not a .sumocfg file')
         return self
 
     def to_dict(self) -> dict[str, Any]:
