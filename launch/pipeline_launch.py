@@ -7,6 +7,8 @@ the evaluator with SIGINT so it closes the bag with everything it received.
   ros2 launch nidm_ros pipeline_launch.py episodes:=5 real_time_factor:=5.0 model:=cvae bag:=recordings/run1
   ros2 launch nidm_ros pipeline_launch.py record:=false episodes:=0      # endless, no recording
   ros2 launch nidm_ros pipeline_launch.py namespace:=car1               # topics under /car1/nidm/
+  ros2 launch nidm_ros pipeline_launch.py world:=sumo                   # SUMO's traffic
+  ros2 launch nidm_ros pipeline_launch.py world:=sumo sumo_config:=my/ramp.sumocfg  # edges named as the project's
 
 The simulator holds its first scene until the predictor (and, when recording, the evaluator)
 subscribe to the scenes and the evaluator to the ground truth, as `nidm demo` does, so the bag
@@ -29,6 +31,8 @@ ARGUMENTS = {
     'episodes': ('3', 'episodes to simulate (0: until stopped)'),
     'steps': ('200', 'steps per episode (0.1 s each)'),
     'seed': ('0', 'simulator seed'),
+    'world': ('builtin', "the simulator's world: builtin or sumo"),
+    'sumo_config': ('', "with world:=sumo, a .sumocfg whose network has the project's edge names ('': its own)"),
     'real_time_factor': ('1.0', 'simulated seconds per wall-clock second (0: as fast as possible)'),
     'model': ('nidm', 'shipped model of the predictor: nidm, cvae, mlp, lstm, latent_mlp'),
     'checkpoint': ('', 'checkpoint file instead of the shipped model'),
@@ -57,7 +61,8 @@ def generate_launch_description() -> LaunchDescription:
     namespace = argument('namespace')
     simulator = Node(
         package='nidm_ros', executable='simulator', name='simulator', namespace=namespace, output='screen',
-        parameters=[{'episodes': argument('episodes'), 'steps': argument('steps'), 'seed': argument('seed'),
+        parameters=[{'world': text('world'), 'sumo_config': text('sumo_config'),
+                     'episodes': argument('episodes'), 'steps': argument('steps'), 'seed': argument('seed'),
                      'real_time_factor': argument('real_time_factor'),
                      **{name: wait(name) for name in simulator_waits(True)},
                      'on_finish': 'exit'}])

@@ -181,7 +181,7 @@ class EvaluatorNode(Node):
         self.get_logger().info(f'recording {name} ({type_name})')
 
     def _note_world(self, data: bytes, message_type: type) -> None:
-        """The simulator's world description into the bag's custom_data (a message that is no JSON object is kept as text)."""
+        """The simulator's world description into the bag's custom_data (text that is no JSON object: kept as is)."""
         from rclpy.serialization import deserialize_message
 
         text = deserialize_message(data, message_type).data

@@ -4,7 +4,9 @@ The simulator node: the ramp-merge world at 10 Hz (or faster), standing in for p
 The world is the built-in simulator (``world:=builtin``, nidm_ros.sim) or Eclipse SUMO
 (``world:=sumo``, nidm_ros.sumo), on the project's ramp network or on a user's
 (``sumo_config:=<file.sumocfg>`` with the ``sumo_*`` mapping of its edges); the node only steps
-the episode the world opens (nidm_ros.worlds) and converts what it returns. Publishes every step the scene on nidm/scene (nidm_msgs/TrafficScene, header stamp = simulation
+the episode the world opens (nidm_ros.worlds) and converts what it returns.
+
+Publishes every step the scene on nidm/scene (nidm_msgs/TrafficScene, header stamp = simulation
 time, frame 'map'), the true drivers on nidm/ground_truth (nidm_msgs/GroundTruth, same header,
 with the episode index and the step within the episode) and the simulation time on /clock.
 Topic names are relative (in the node's namespace: /nidm/scene by default, /car1/nidm/scene

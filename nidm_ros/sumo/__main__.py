@@ -11,8 +11,8 @@ def main(args: list[str] | None = None) -> int:
     """Write PLAIN_DIR/OUT.net.xml with netconvert (0, or 2 with one line on stderr)."""
     args = sys.argv[1:] if args is None else args
     if len(args) != 2 or not (Path(args[0]) / PLAIN_FILES['edge-files']).is_file():
-        print(f'usage: python -m nidm_ros.sumo PLAIN_DIR OUT.net.xml (PLAIN_DIR holds {", ".join(PLAIN_FILES.values())})',
-              file=sys.stderr)
+        plain = ', '.join(PLAIN_FILES.values())
+        print(f'usage: python -m nidm_ros.sumo PLAIN_DIR OUT.net.xml (PLAIN_DIR holds {plain})', file=sys.stderr)
         return 2
     try:
         print(write_network(Path(args[0]), Path(args[0]) / args[1]))

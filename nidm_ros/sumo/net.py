@@ -309,7 +309,8 @@ def _check_layout(network: RampNetwork, edges: dict, scenario: SumoScenario) -> 
                         f'{road.ramp_center:g} and {road.main_center:g} m (lane width {width:g} m), found '
                         f'{network.ramp_center:g} and {network.main_center:g} m')
     main = scenario.main_edges[:scenario.main_edges.index(scenario.main_end_edge) + 1]
-    ramp = [e for e in scenario.ramp_edges if e not in scenario.main_edges] + [scenario.acceleration_lane.rsplit('_', 1)[0]]
+    merge_edge = scenario.acceleration_lane.rsplit('_', 1)[0]
+    ramp = [e for e in scenario.ramp_edges if e not in scenario.main_edges] + [merge_edge]
     for on_ramp, route, y in ((False, main, road.main_center), (True, ramp, road.ramp_center)):
         for edge_id in route:
             lane = edges[edge_id].getLane(network.edge_lane[edge_id][on_ramp])

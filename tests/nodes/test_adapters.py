@@ -270,3 +270,9 @@ def test_docs_list_every_node_parameter_with_its_default():
             shown = ('true' if default else 'false') if isinstance(default, bool) else \
                 repr(list(default)) if isinstance(default, tuple) else repr(default)
             assert f'| `{f.name}` | `{shown}` |' in text, (cls.__name__, f.name, shown)
+    from nidm_ros.sumo.config import SumoScenario
+
+    for f in scalar_fields(SumoScenario):  # the simulator's sumo_ parameters
+        default = getattr(SumoScenario(), f.name)
+        shown = repr(list(default)) if isinstance(default, tuple) else repr(default)
+        assert f'| `sumo_{f.name}` | `{shown}` |' in text, (f.name, shown)

@@ -22,10 +22,12 @@ from nidm_ros.nodes.predictor import PredictorOptions
 from nidm_ros.nodes.simulator import SimulatorOptions
 from nidm_ros.prediction.service import PredictorConfig
 from nidm_ros.sim.config import ScenarioConfig
+from nidm_ros.sumo.config import SumoScenario
 
 ROOT = Path(__file__).resolve().parents[2]
-NODE_CONFIGS = {'simulator': (SimulatorOptions, ScenarioConfig), 'predictor': (PredictorConfig, PredictorOptions),
-                'evaluator': (EvaluatorOptions,)}
+NODE_CONFIGS = {'simulator': ((SimulatorOptions, ''), (ScenarioConfig, ''), (SumoScenario, 'sumo_')),
+                'predictor': ((PredictorConfig, ''), (PredictorOptions, '')), 'evaluator': ((EvaluatorOptions, ''),)}
+"""Per node, its configuration dataclasses and the prefix of their parameter names."""
 
 
 def perform(value, arguments):
@@ -141,10 +143,10 @@ def parameter_value(value, arguments):
 def configs(executable: str, parameters: dict) -> list:
     """The node's configuration dataclasses built from the launch's parameter values, as the node does."""
     built = []
-    for cls in NODE_CONFIGS[executable]:
-        fields = {f.name for f in dataclasses.fields(cls)}
-        values = {name: coerce(name, getattr(cls(), name), value) for name, value in parameters.items()
-                  if name in fields}
+    for cls, prefix in NODE_CONFIGS[executable]:
+        fields = {prefix + f.name for f in dataclasses.fields(cls)}
+        values = {name[len(prefix):]: coerce(name, getattr(cls(), name[len(prefix):]), value)
+                  for name, value in parameters.items() if name in fields}
         config = dataclasses.replace(cls(), **values)
         if hasattr(config, 'validate'):
             config.validate()
@@ -177,13 +179,20 @@ def test_without_recording_the_simulator_waits_for_the_predictor_only(descriptio
 
 
 @pytest.mark.parametrize('given', [{}, {'record': 'False', 'samples': 7, 'real_time_factor': 5.0, 'model': 'cvae',
-                                        'bag': 'recordings/run1', 'namespace': 'car1'}])
+                                        'bag': 'recordings/run1', 'namespace': 'car1'},
+                                   {'world': 'sumo', 'sumo_config': 'my/ramp.sumocfg'}])
 def test_every_parameter_is_one_the_node_declares_and_accepts(description, given):
     for executable, (namespace, parameters) in started(description, **given).items():
-        fields = {f.name for cls in NODE_CONFIGS[executable] for f in dataclasses.fields(cls)}
+        fields = {prefix + f.name for cls, prefix in NODE_CONFIGS[executable] for f in dataclasses.fields(cls)}
         assert set(parameters) <= fields, (executable, set(parameters) - fields)
         configs(executable, parameters)  # raises ConfigError for a value the node would refuse
         assert namespace == given.get('namespace', '')
+
+
+def test_the_world_reaches_the_simulator(description):
+    simulator = started(description, world='sumo', sumo_config='my/ramp.sumocfg')['simulator'][1]
+    assert (simulator['world'], simulator['sumo_config']) == ('sumo', 'my/ramp.sumocfg')
+    assert started(description)['simulator'][1]['sumo_config'] == ''  # the project's own network
 
 
 def test_the_launch_ends_when_the_simulator_ends_and_keeps_discovery_local(description):

@@ -63,6 +63,13 @@ def test_episodes_are_visible_and_the_node_ends_after_the_last(start_node, probe
     ({'episodes': -3}, 'episodes must be 0 to'),
     ({'frame_id': "''"}, 'frame_id must not be empty'),
     ({'vehicle_counts': [1001]}, 'at most 1000 vehicles per episode'),
+    ({'world': 'mars'}, "unknown world 'mars'; known: builtin, sumo"),
+    ({'sumo_config': 'my.sumocfg'}, 'needs the SUMO world'),
+    ({'world': 'sumo', 'sumo_config': '/nonexistent/my.sumocfg'}, 'sumo_config: no such file: /nonexistent/my.sumocfg'),
+    ({'world': 'sumo', 'sumo_config': 'my.net.xml'}, 'is not a .sumocfg file'),
+    ({'world': 'sumo', 'sumo_config': 'nidm_ros/sumo/network/long_ramp/long_ramp.sumocfg'}, "has no edge 'main_in'"),
+    ({'world': 'sumo', 'sumo_acceleration_lane': 'merge_1'}, 'must end hard'),
+    ({'world': 'sumo', 'road.ramp_end': 320.0}, 'road.ramp_end = 320 m, but the SUMO network'),
 ])
 def test_bad_parameter_fails_with_a_message(start_node, parameters, words):
     simulator = start_node('simulator', **parameters)
