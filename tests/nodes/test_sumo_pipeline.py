@@ -53,9 +53,11 @@ def test_nidm_analyze_scores_the_sumo_recording(sumo_bag, tmp_path):
     summary = json.loads(done.stdout[done.stdout.index('{'):])
     assert summary['scenes'] == summary['ground_truths'] == STEPS and not summary['problems']
     model = summary['models'][0]
-    assert model['predictions'] >= 1 and model['matched'][0] > 0
-    rwse = [v for v in model['rwse_position'] if v is not None]
-    assert rwse and all(math.isfinite(v) and v >= 0.0 for v in rwse)
+    assert model['predictions'] >= 1
+    # wherever a prediction met the truth (the 5 s episode ends before the longest horizons): a finite error
+    scored = [(h, e) for h, e, n in zip(model['horizon'], model['rwse_position'], model['matched']) if n > 0]
+    assert max(h for h, _ in scored) >= 2.0
+    assert all(math.isfinite(e) and e >= 0.0 for _, e in scored), scored
 
 
 def test_the_simulator_runs_a_users_network_as_the_core_does(start_node, probe):
