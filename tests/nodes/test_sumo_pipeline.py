@@ -116,3 +116,19 @@ def test_the_world_is_read_only_and_its_description_lists_the_worlds(start_node,
     assert '.sumocfg' in config.description
     refused = set_parameter(probe, '/simulator', 'world', 'builtin')
     assert not refused.successful and 'read-only' in refused.reason
+
+
+def test_the_shipped_sumo_sample_is_sumo_traffic_and_analyzes(tmp_path, capsys):
+    """recordings/sample_sumo (recordings/README.md): SUMO's world in its metadata, all of it read by nidm analyze."""
+    from nidm_ros.cli import main
+    from nidm_ros.mcap_io import BagReader
+
+    sample = REPOSITORY / 'recordings' / 'sample_sumo'
+    bag = BagReader(sample)
+    assert bag.complete and not bag.problems and bag.metadata().custom_data['world'] == 'sumo'
+    counts = {name: topic.message_count for name, topic in bag.topics.items()}
+    assert main(['analyze', str(sample), '--no-plots', '--out', str(tmp_path)]) == 0
+    printed = capsys.readouterr().out
+    assert f"{counts['/nidm/scene']} scenes in 2 episodes" in printed and 'WARNING' not in printed
+    assert f"{counts['/nidm/ground_truth']} ground truths, {counts['/nidm/predictions']} predictions" in printed
+    assert 'RWSE at 5 s: position' in printed
