@@ -27,15 +27,15 @@ from pathlib import Path
 
 from nidm_ros.cli import CommandError
 from nidm_ros.nodes.pipeline import PipelineError, run_pipeline
-from nidm_ros.worlds import WORLDS
+from nidm_ros.worlds import WORLDS, check_world
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `nidm demo`."""
     parser.add_argument('--episodes', type=int, default=3, help='episodes to simulate (default 3)')
     parser.add_argument('--steps', type=int, default=200, help='steps per episode (default 200, 20 s)')
-    parser.add_argument('--world', choices=WORLDS, default='builtin',
-                        help="the simulator's world: builtin (default) or sumo (Eclipse SUMO's drivers)")
+    parser.add_argument('--world', default='builtin',
+                        help=f"the simulator's world: {' or '.join(WORLDS)} (default builtin; sumo: Eclipse SUMO's drivers)")
     parser.add_argument('--seed', type=int, default=2023, help='simulator seed (default 2023, not the training seed)')
     parser.add_argument('--rate', type=float, default=10.0, help='real-time factor of the simulator (default 10)')
     parser.add_argument('--model', default='nidm', help='shipped model to predict with (default nidm)')
@@ -65,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
 
     if args.episodes < 1 or args.steps < 1 or args.rate <= 0 or args.samples < 1:
         raise CommandError('--episodes, --steps, --samples and --rate must be positive')
+    check_world(args.world)  # a ConfigError: one line, exit code 2
     try:
         checkpoint = resolve_checkpoint(args.model, args.checkpoint)
     except FileNotFoundError as error:

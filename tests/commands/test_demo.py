@@ -48,6 +48,7 @@ def test_demo_records_every_step_and_reports_the_rwse_of_the_shipped_model(tmp_p
     (['--rate', '-1'], 'must be positive'),
     (['--model', 'no_such_model'], 'no_such_model'),
     (['--checkpoint', '/nonexistent/model.pt'], '/nonexistent/model.pt'),
+    (['--world', 'mars'], "unknown world 'mars'; known: builtin, sumo"),
 ])
 def test_bad_input_is_one_line_and_exit_2_before_any_node_starts(tmp_path, arguments, words):
     done = nidm('demo', *arguments, '--out', str(tmp_path / 'demo'), timeout=120)
