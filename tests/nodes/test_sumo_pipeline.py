@@ -62,7 +62,7 @@ def test_nidm_analyze_scores_the_sumo_recording(sumo_bag, tmp_path):
 
 def test_the_simulator_runs_a_users_network_as_the_core_does(start_node, probe):
     """The long-ramp network from its .sumocfg and the mapping file: scenes equal the core runner's episode."""
-    from nidm_msgs.msg import TrafficScene
+    from nidm_msgs.msg import GroundTruth, TrafficScene
     from std_msgs.msg import String
 
     from nidm_ros.sim.config import SimConfig, with_overrides
@@ -71,6 +71,7 @@ def test_the_simulator_runs_a_users_network_as_the_core_does(start_node, probe):
 
     scenes = probe.subscribe(topics.SCENE, TrafficScene, topics.scene_qos())
     worlds = probe.subscribe(topics.WORLD, String, topics.world_qos())
+    truths = probe.subscribe(topics.GROUND_TRUTH, GroundTruth, topics.scene_qos())
     parameters = {'sumo_config': str(LONG_RAMP / 'long_ramp.sumocfg'), 'episodes': 1, 'first_episode': 2,
                   'steps': 30, 'seed': 11, 'real_time_factor': 0.0, 'wait_for_subscribers': 1}
     command = node_command('simulator', parameters) + ['--params-file', str(LONG_RAMP / 'long_ramp.yaml')]
@@ -86,6 +87,12 @@ def test_the_simulator_runs_a_users_network_as_the_core_does(start_node, probe):
                             main_end_edge='highway_after')
     episode = open_world('sumo', with_overrides(SimConfig(), {'scenario.steps': 30}), scenario).episode(11, 2)
     try:
+        # the ground truth is the vType: the parameters drawn from ψ, as the built-in world draws them
+        for truth in truths[0].drivers:
+            slot = truth.vehicle_id - 2000
+            assert truth.aggressiveness == np.float32(episode.drivers.aggressiveness[0, slot])
+            assert truth.desired_speed == np.float32(episode.drivers.desired_speed[0, slot])
+            assert truth.time_headway == np.float32(episode.drivers.time_headway[0, slot])
         for scene in scenes:
             slots = [v.id - 2000 for v in scene.vehicles]
             np.testing.assert_allclose([v.position for v in scene.vehicles], episode.state.position[0, slots],
@@ -132,3 +139,18 @@ def test_the_shipped_sumo_sample_is_sumo_traffic_and_analyzes(tmp_path, capsys):
     assert f"{counts['/nidm/scene']} scenes in 2 episodes" in printed and 'WARNING' not in printed
     assert f"{counts['/nidm/ground_truth']} ground truths, {counts['/nidm/predictions']} predictions" in printed
     assert 'RWSE at 5 s: position' in printed
+
+
+def test_replay_plays_the_sumo_sample_with_its_world(start_node, probe):
+    from nidm_msgs.msg import TrafficScene
+    from std_msgs.msg import String
+
+    scenes = probe.subscribe(topics.SCENE, TrafficScene, topics.recorder_qos())
+    worlds = probe.subscribe(topics.WORLD, String, topics.world_qos())
+    # recorded at 2x real time: 400 scenes in 20 s of log time, played in 5 s (80 Hz)
+    replay = start_node('replay', bag=str(REPOSITORY / 'recordings' / 'sample_sumo'), rate=4.0,
+                        topics=['/nidm/scene', '/nidm/world'], wait_for_subscribers=1)
+    probe.spin_until(lambda: not replay.running(), timeout=90, what='the end of the replay')
+    assert replay.process.returncode == 0, replay.output
+    probe.spin_for(0.5)
+    assert len(scenes) == 400 and json.loads(worlds[0].data)['world'] == 'sumo'
