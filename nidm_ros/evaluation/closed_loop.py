@@ -180,20 +180,9 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
     episodes = select_episodes(sim_config, protocol) if episodes is None else list(episodes)
     truth = simulate(sim_config, protocol.seed, episodes, steps=h0 + horizon + 1)
     mask = predicted_mask(truth.drivers)
-    ctrl_e, ctrl_v = np.nonzero(mask)  # (B,)
-    n_drivers = len(ctrl_e)
-    ramp_end = sim_config.road.ramp_end
-
-    # 1. histories from the ground truth: rows h0−H+1 .. h0 of each predicted driver's track
-    tracks, info = episode_tracks(truth, sim_config)
-    track_of = {(int(e), int(v)): i for i, (e, v) in enumerate(zip(
-        np.searchsorted(truth.episode_index, info['episode']), info['vehicle']))}
-    rows = np.array([track_of[(int(e), int(v))] for e, v in zip(ctrl_e, ctrl_v)])
-    channels = tracks[rows, 1:h0 + 1].astype(np.float64)  # (B, H, C)
-    if scaler is None:  # a policy that reads no features (the anchor)
-        history = scene_features(channels, np.zeros(N_FEATURES), ramp_end)
-    else:
-        history = standardize(scene_features(channels, np.asarray(scaler.fill), ramp_end), scaler)
+    n_drivers = int(mask.sum())
+    # 1. histories from the ground truth
+    channels, history = driver_histories(truth, sim_config, mask, h0, scaler)  # (B, H, C), (B, H, 13)
 
     # 2. the joint rollout: the lead replays its accelerations, the on-ramp vehicle its merge decisions
     #    (and, with merger='replay', its accelerations)
@@ -212,24 +201,14 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
         return None if a is None else a.reshape((n_drivers, k) + a.shape[1:])
 
     world_driven = np.repeat(truth.drivers.exists & ~mask, k, axis=0)  # (E·K, V) the lead and the merger
-    true_slice = slice(h0 + 1, h0 + horizon + 1)
-    true_headway = np.stack([_true_headway(truth, t, sim_config) for t in range(h0 + 1, h0 + horizon + 1)], axis=1)
     return Rollouts(
+        **true_futures(truth, mask, h0, horizon, sim_config),
         position=per_driver(joint.of_policy(joint.position)), speed=per_driver(joint.of_policy(joint.speed)),
         accel=per_driver(joint.of_policy(joint.accel)), headway=per_driver(joint.of_policy(joint.headway)),
-        true_position=truth.position[:, true_slice][ctrl_e, :, ctrl_v],
-        true_speed=truth.speed[:, true_slice][ctrl_e, :, ctrl_v],
-        true_accel=truth.accel[:, h0:h0 + horizon][ctrl_e, :, ctrl_v],
-        true_headway=true_headway[ctrl_e, :, ctrl_v],
         collision=per_driver(joint.of_policy(joint.collision).any(axis=1)),
         collision_authors=per_driver(joint.of_policy(joint.close_call).any(axis=1)),
-        true_attention=truth.attention[:, h0:h0 + horizon][ctrl_e, :, ctrl_v],
-        true_merger_exists=(truth.merger[:, h0:h0 + horizon] != NO_VEHICLE)[ctrl_e, :, ctrl_v],
         attention=None if joint.attention is None else per_driver(joint.attention[..., 1]),
         idm_parameters=per_driver(joint.idm_parameters), latent=per_driver(joint.latent),
-        true_parameters=np.stack([getattr(truth.drivers, n)[ctrl_e, ctrl_v] for n in IDM_PARAMETERS], axis=1),
-        aggressiveness=truth.drivers.aggressiveness[ctrl_e, ctrl_v],
-        episode=truth.episode_index[ctrl_e], vehicle=ctrl_v.astype(np.int64),
         hard_braking=per_driver(joint.hard_braking[joint.rows, joint.cols]),
         beyond_limit=per_driver(joint.beyond_limit[joint.rows, joint.cols]),
         others_hard_braking=per_driver((joint.hard_braking * world_driven)[joint.rows].sum(-1)),
@@ -240,10 +219,54 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
 def _true_headway(log: EpisodeLog, t: int, config: SimConfig) -> NDArray[np.float64]:
     """Bumper gap of every vehicle to its leader in the logged state at step t, NaN without one [m]."""
     state, drivers = _state_at(log, t), log.drivers
-    leader = find_neighbours(state, drivers, config).leader
+    return bumper_gap(state.position, drivers.length, find_neighbours(state, drivers, config).leader)
+
+
+def driver_histories(truth: EpisodeLog, sim_config: SimConfig, mask: NDArray[np.bool_], history_steps: int,
+                     scaler: Scaler | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """
+    The predicted drivers' histories from the ground truth: rows h0−H+1 .. h0 of their tracks.
+
+    :param mask: (E, V) the predicted drivers (`predicted_mask`); B = mask.sum(), in np.nonzero order.
+    :param history_steps: h0, the steps of true history.
+    :param scaler: the model's feature statistics (None: unscaled features, for a policy that reads none).
+    :return: raw channels (B, h0, len(TRACK_CHANNELS)) and model features (B, h0, 13).
+    """
+    ctrl_e, ctrl_v = np.nonzero(mask)  # (B,)
+    tracks, info = episode_tracks(truth, sim_config)
+    track_of = {(int(e), int(v)): i for i, (e, v) in enumerate(zip(
+        np.searchsorted(truth.episode_index, info['episode']), info['vehicle']))}
+    rows = np.array([track_of[(int(e), int(v))] for e, v in zip(ctrl_e, ctrl_v)], dtype=np.int64)
+    channels = tracks[rows, 1:history_steps + 1].astype(np.float64)  # (B, H, C)
+    ramp_end = sim_config.road.ramp_end
+    if scaler is None:  # a policy that reads no features (the anchor)
+        return channels, scene_features(channels, np.zeros(N_FEATURES), ramp_end)
+    return channels, standardize(scene_features(channels, np.asarray(scaler.fill), ramp_end), scaler)
+
+
+def true_futures(truth: EpisodeLog, mask: NDArray[np.bool_], history_steps: int, horizon: int,
+                 sim_config: SimConfig) -> dict[str, NDArray]:
+    """The Rollouts fields of the ground truth (true_*, the drivers and where they are) of the masked drivers."""
+    ctrl_e, ctrl_v = np.nonzero(mask)  # (B,)
+    h0 = history_steps
+    after, during = slice(h0 + 1, h0 + horizon + 1), slice(h0, h0 + horizon)
+    headway = np.stack([_true_headway(truth, t, sim_config) for t in range(h0 + 1, h0 + horizon + 1)], axis=1)
+    return dict(
+        true_position=truth.position[:, after][ctrl_e, :, ctrl_v], true_speed=truth.speed[:, after][ctrl_e, :, ctrl_v],
+        true_accel=truth.accel[:, during][ctrl_e, :, ctrl_v], true_headway=headway[ctrl_e, :, ctrl_v],
+        true_attention=truth.attention[:, during][ctrl_e, :, ctrl_v],
+        true_merger_exists=(truth.merger[:, during] != NO_VEHICLE)[ctrl_e, :, ctrl_v],
+        true_parameters=np.stack([getattr(truth.drivers, n)[ctrl_e, ctrl_v] for n in IDM_PARAMETERS], axis=1),
+        aggressiveness=truth.drivers.aggressiveness[ctrl_e, ctrl_v],
+        episode=truth.episode_index[ctrl_e], vehicle=ctrl_v.astype(np.int64))
+
+
+def bumper_gap(position: NDArray[np.float64], length: NDArray[np.float64],
+               leader: NDArray[np.int64]) -> NDArray[np.float64]:
+    """(..., V) bumper-to-bumper gap of every vehicle to its leader, NaN without one [m]."""
     safe = np.maximum(leader, 0)
-    gap = (np.take_along_axis(state.position, safe, 1) - state.position
-           - 0.5 * (drivers.length + np.take_along_axis(drivers.length, safe, 1)))
+    gap = (np.take_along_axis(position, safe, -1) - position
+           - 0.5 * (length + np.take_along_axis(np.broadcast_to(length, position.shape), safe, -1)))
     return np.where(leader != NO_VEHICLE, gap, np.nan)
 
 

@@ -137,7 +137,8 @@ _MODELS: dict[str, Any] = {}
 """The checkpoints a worker process has loaded, by path."""
 
 
-def _load(config: EvaluationConfig, name: str):
+def load_model(config: EvaluationConfig, name: str):
+    """The (policy, checkpoint info) of <checkpoints>/<name>.pt, loaded once per process."""
     from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
     path = Path(config.checkpoints) / f'{name}.pt'
     if str(path) not in _MODELS:
@@ -149,7 +150,7 @@ def _load(config: EvaluationConfig, name: str):
 
 def world_of(config: EvaluationConfig, scenario: str) -> SimConfig:
     """The world of a scenario: the first model's training world with the scenario's and the run's overrides."""
-    return scenario_config(scenario, base=_load(config, config.models[0])[1].sim_config, overrides=config.overrides)
+    return scenario_config(scenario, base=load_model(config, config.models[0])[1].sim_config, overrides=config.overrides)
 
 
 def run_job(config: EvaluationConfig, job: Job) -> tuple[Job, summary.DriverTotals, float]:
@@ -166,7 +167,7 @@ def run_job(config: EvaluationConfig, job: Job) -> tuple[Job, summary.DriverTota
         if job.model == ANCHOR:
             policy, scaler = simulator_policy_for(world, protocol, episodes), None
         else:
-            policy, info = _load(config, job.model)
+            policy, info = load_model(config, job.model)
             scaler = info.scaler
         runner = run_closed_loop
         if config.world == 'sumo':
@@ -177,7 +178,7 @@ def run_job(config: EvaluationConfig, job: Job) -> tuple[Job, summary.DriverTota
             world=config.world, seed=job.seed, episodes=config.service_episodes, stride=config.service_stride, samples=config.samples,
             merge_decision='truth' if job.protocol in SERVICE_ABLATIONS else 'predicted',
             merger='truth' if job.protocol == 'service_true_merger' else 'mid_range')
-        policy, info = _load(config, job.model)
+        policy, info = load_model(config, job.model)
         history = int((info.dataset or {}).get('config', {}).get('history_steps', 30))
         rollouts = run_service_protocol(policy, info.scaler, info.sim_config, history, world, service)
         totals = summary.service_totals(rollouts)
@@ -201,22 +202,34 @@ def _worker_init() -> None:
 def run_jobs(config: EvaluationConfig, jobs: list[Job],
              progress: Callable[[Job, float], None] | None = None) -> dict[Job, tuple[summary.DriverTotals, float]]:
     """Run the jobs on `config.workers` processes (in this one for a single worker)."""
+    done = run_tasks([(config, job) for job in jobs], config.workers,
+                     None if progress is None else lambda task, seconds: progress(task[1], seconds))
+    return {task[1]: result for task, result in done.items()}
+
+
+Task = tuple[EvaluationConfig, Job]
+"""A job and the configuration it runs under (several runs can share one pool of workers)."""
+
+
+def run_tasks(tasks: list[Task], workers: int, progress: Callable[[Task, float], None] | None = None
+              ) -> dict[Task, tuple[summary.DriverTotals, float]]:
+    """Run (config, job) tasks on `workers` processes (in this one for a single worker)."""
     done = {}
-    if config.workers == 1:
-        for job in jobs:
-            _, totals, seconds = run_job(config, job)
-            done[job] = (totals, seconds)
+    if workers == 1:
+        for task in tasks:
+            _, totals, seconds = run_job(*task)
+            done[task] = (totals, seconds)
             if progress:
-                progress(job, seconds)
+                progress(task, seconds)
         return done
-    pool = ProcessPoolExecutor(config.workers, mp_context=get_context('spawn'), initializer=_worker_init)
+    pool = ProcessPoolExecutor(workers, mp_context=get_context('spawn'), initializer=_worker_init)
     try:
-        futures = [pool.submit(run_job, config, job) for job in jobs]
+        futures = {pool.submit(run_job, *task): task for task in tasks}
         for future in as_completed(futures):
-            job, totals, seconds = future.result()
-            done[job] = (totals, seconds)
+            _, totals, seconds = future.result()
+            done[futures[future]] = (totals, seconds)
             if progress:
-                progress(job, seconds)
+                progress(futures[future], seconds)
     except BaseException:  # an error in a job, or Ctrl-C: stop the others at once
         for process in list(getattr(pool, '_processes', {}).values()):
             process.terminate()
@@ -257,7 +270,7 @@ def evaluate(config: EvaluationConfig, progress: bool = True) -> dict[str, Any]:
     """Run everything the config asks for; return the results (what docs/results.json holds)."""
     started = time.perf_counter()
     for name in config.models:
-        _load(config, name)  # a missing or broken checkpoint fails here, before any work
+        load_model(config, name)  # a missing or broken checkpoint fails here, before any work
     jobs = plan_jobs(config)
     bar = None
     if progress:
@@ -307,7 +320,7 @@ def latent_probe(policy: Any, dataset: Any, count: int = LATENT_WINDOWS, seed: i
 
 def scenario_rollouts(config: EvaluationConfig, samples: int = 100):
     """The paper's Fig. 4 case: the most aggressive driver of the first seed who yields, with many NIDM samples."""
-    policy, info = _load(config, 'nidm')
+    policy, info = load_model(config, 'nidm')
     world = world_of(config, 'default')
     protocol = ProtocolConfig(seed=config.seeds[0], trajectories=config.trajectories, samples=1)
     episodes = select_episodes(world, protocol)
@@ -334,7 +347,7 @@ def write_results(results: dict[str, Any], config: EvaluationConfig, out: Path, 
     probes = {}
     for name in ('nidm', 'cvae'):
         if name in config.models:
-            policy, info = _load(config, name)
+            policy, info = load_model(config, name)
             dataset = build_dataset(DatasetConfig(**info.dataset['config']), info.sim_config)  # the training data
             probe = latent_probe(policy, dataset)
             if probe is not None:
@@ -351,5 +364,6 @@ def write_results(results: dict[str, Any], config: EvaluationConfig, out: Path, 
     return [out, out.with_suffix('.json'), *paths.values()]
 
 
-__all__ = ['ANCHOR', 'DEFAULT_SEEDS', 'EvaluationConfig', 'Job', 'MODEL_ORDER', 'PROTOCOLS',
-           'evaluate', 'latent_probe', 'plan_jobs', 'pool_results', 'run_job', 'run_jobs', 'world_of', 'write_results']
+__all__ = ['ANCHOR', 'DEFAULT_SEEDS', 'EvaluationConfig', 'Job', 'MODEL_ORDER', 'PROTOCOLS', 'Task', 'evaluate',
+           'latent_probe', 'load_model', 'plan_jobs', 'pool_results', 'run_job', 'run_jobs', 'run_tasks', 'world_of',
+           'write_results']

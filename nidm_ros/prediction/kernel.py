@@ -164,6 +164,18 @@ def policy_inputs(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, ro
 # ----------------------------------------------------------------------------------------------
 # one step around the policy
 
+@numba.njit(cache=True, error_model='numpy', inline='always')
+def is_close_call(x: NDArray, merge_state: NDArray, leader: int, merger: int, i: int) -> bool:
+    """
+    The authors' collision criterion for vehicle i of one world (1-D arrays over its vehicles):
+    a centre distance of at most AUTHORS_COLLISION_DISTANCE to its leader, or to a merger that has
+    started to merge.
+    """
+    if leader >= 0 and 0.0 <= x[leader] - x[i] <= AUTHORS_COLLISION_DISTANCE:
+        return True
+    return merger >= 0 and merge_state[merger] >= MERGING and 0.0 <= x[merger] - x[i] <= AUTHORS_COLLISION_DISTANCE
+
+
 @numba.njit(cache=True, error_model='numpy')
 def begin_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts: Scripts, decisions: Decisions,
                controlled: NDArray, commands: NDArray) -> None:
@@ -220,10 +232,7 @@ def end_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts:
                 leader, merger = neighbours[w, i, LEADER], neighbours[w, i, MERGER]
                 out.headway[w, t, i] = x[leader] - x[i] - 0.5 * (length[i] + length[leader]) \
                     if leader >= 0 and exists[i] else np.nan
-                close = leader >= 0 and 0.0 <= x[leader] - x[i] <= AUTHORS_COLLISION_DISTANCE
-                close |= (merger >= 0 and traffic.merge_state[w, merger] >= MERGING
-                          and 0.0 <= x[merger] - x[i] <= AUTHORS_COLLISION_DISTANCE)
-                out.close_call[w, t, i] = close and exists[i]
+                out.close_call[w, t, i] = is_close_call(x, traffic.merge_state[w], leader, merger, i) and exists[i]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -379,4 +388,4 @@ def world_driven_attention(t: int, rows: Rows, decisions: Decisions, attention: 
 
 
 __all__ = ['AUTHORS_COLLISION_DISTANCE', 'FeatureScale', 'MOBIL_DECIDES', 'Outputs', 'Rows', 'Scripts',
-           'begin_step', 'end_step', 'policy_inputs', 'rollout_compiled', 'world_driven_attention']
+           'begin_step', 'end_step', 'is_close_call', 'policy_inputs', 'rollout_compiled', 'world_driven_attention']

@@ -50,20 +50,29 @@ def run_episode(config: SimConfig, seed: int, index: int, steps: int, sumo: Sumo
     """
     Run one episode in this process and log every step.
 
+    :return: arrays (1, steps, vehicles) named as EpisodeLog's fields, and the drivers (1, vehicles).
+    """
+    with SumoEpisode(config, seed, index, sumo, network) as episode:
+        return log_steps(episode, steps), episode.drivers
+
+
+def log_steps(episode: SumoEpisode, steps: int) -> dict[str, NDArray]:
+    """
+    Let SUMO drive an open episode for `steps` steps from where it is, and log them.
+
     The labels (leader, merger, attention) and footprint collisions are computed once over all
     steps with the functions `SumoEpisode.step` applies per step, so the log equals a loop of
     `step` (a test holds them equal) at a fraction of the cost.
 
-    :return: arrays (1, steps, vehicles) named as EpisodeLog's fields, and the drivers (1, vehicles).
+    :return: arrays (1, steps, vehicles) named as EpisodeLog's fields.
     """
-    with SumoEpisode(config, seed, index, sumo, network) as episode:
-        states, blocked, crashed = [episode.state], [episode.blocked_left], []
-        for _ in range(steps):
-            state, crash = episode.advance()
-            states.append(state)
-            blocked.append(episode.blocked_left)
-            crashed.append(crash)
-        drivers = episode.drivers
+    config, drivers = episode.config, episode.drivers
+    states, blocked, crashed = [episode.state], [episode.blocked_left], []
+    for _ in range(steps):
+        state, crash = episode.advance()
+        states.append(state)
+        blocked.append(episode.blocked_left)
+        crashed.append(crash)
     trace = {name: np.concatenate([getattr(s, name) for s in states]) for name, _ in LOGGED_STATE}  # (steps + 1, V)
     now = TrafficState(**{name: trace[name][:-1] for name, _ in LOGGED_STATE},
                        attended=np.full((steps, drivers.exists.shape[1]), NO_VEHICLE, np.int64))
@@ -75,7 +84,15 @@ def run_episode(config: SimConfig, seed: int, index: int, steps: int, sumo: Sumo
                merge_decision=merge_decisions(trace['merge_state'][:-1], trace['merge_state'][1:]),
                collision=footprints_overlap(trace['position'][1:], trace['lateral'][1:], drivers.length, exists)
                | np.concatenate(crashed))
-    return {name: log[name].astype(dtype)[None] for name, dtype in LOGGED_STATE + LOGGED_RECORD}, drivers
+    return {name: log[name].astype(dtype)[None] for name, dtype in LOGGED_STATE + LOGGED_RECORD}
+
+
+def join_logs(seed: int, indices: list[int], results: list[tuple[dict[str, NDArray], Drivers]]) -> EpisodeLog:
+    """One EpisodeLog of episodes logged one by one (`run_episode`'s results, in the order of indices)."""
+    arrays = {name: np.concatenate([r[0][name] for r in results]) for name, _ in LOGGED_STATE + LOGGED_RECORD}
+    drivers = Drivers(**{name: np.concatenate([getattr(r[1], name) for r in results])
+                         for name in Drivers.__dataclass_fields__})
+    return EpisodeLog(seed=int(seed), episode_index=np.asarray(indices, dtype=np.int64), drivers=drivers, **arrays)
 
 
 def _run_chunk(config: SimConfig, sumo: SumoConfig, seed: int, indices: list[int],
@@ -136,7 +153,4 @@ def simulate(config: SimConfig, seed: int, episodes: int | Iterable[int], steps:
     finally:
         if bar is not None:
             bar.close()
-    arrays = {name: np.concatenate([r[0][name] for r in results]) for name, _ in LOGGED_STATE + LOGGED_RECORD}
-    drivers = Drivers(**{name: np.concatenate([getattr(r[1], name) for r in results])
-                         for name in Drivers.__dataclass_fields__})
-    return EpisodeLog(seed=int(seed), episode_index=np.asarray(indices, dtype=np.int64), drivers=drivers, **arrays)
+    return join_logs(seed, indices, results)

@@ -248,16 +248,20 @@ class SumoEpisode:
         """(1, vehicles) whether LC2013 reports each ramp vehicle's left change blocked by its left follower."""
         return self._reading.blocked_left
 
-    def step(self, accel: NDArray[np.float64] | None = None) -> tuple[TrafficState, StepRecord]:
+    def step(self, accel: NDArray[np.float64] | None = None,
+             labels: tuple[NDArray, NDArray, NDArray, Neighbours] | None = None) -> tuple[TrafficState, StepRecord]:
         """
         Advance the episode by one step of road.dt.
 
         :param accel: (1, vehicles) commanded accelerations where not NaN (a model driving those
             vehicles, SUMO's checks off for them) [m/s²]; None or NaN: SUMO drives.
+        :param labels: `interaction_labels` of the current state, where the caller has them already.
         :return: the traffic at t + dt, and what happened at t (as the built-in world's step).
         """
         state, exists = self.state, self.drivers.exists
-        leader, merger, attention, _ = interaction_labels(state, self.blocked_left, self.drivers, self.config)
+        if labels is None:
+            labels = interaction_labels(state, self.blocked_left, self.drivers, self.config)
+        leader, merger, attention, _ = labels
         new, crashed = self.advance(accel)
         self.state = new = new.replace(attended=np.where(attention, merger, NO_VEHICLE))
         record = StepRecord(
