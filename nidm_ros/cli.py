@@ -8,6 +8,7 @@ Examples:
   nidm plot-episode --seed 2021 --episode 3 --out docs/figures/episode.png
   nidm train --model nidm --dataset data/dataset.npz
   nidm evaluate                                        # the paper's protocol, writes docs/results.md
+  nidm cross-world                                     # the models in SUMO, writes docs/results_sumo.md
   nidm demo                                            # the whole ROS 2 pipeline on the shipped model
 """
 
@@ -28,6 +29,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'plot-episode': ('nidm_ros.commands.plot_episode', 'draw one episode as a time-position diagram'),
     'train': ('nidm_ros.learning.train', 'train NIDM or a baseline and save a checkpoint'),
     'evaluate': ('nidm_ros.commands.evaluate', 'evaluate the models (seeds, scenarios, protocols), write the report'),
+    'cross-world': ('nidm_ros.commands.cross_world', 'evaluate the models in SUMO, write docs/results_sumo.md'),
     'analyze': ('nidm_ros.commands.analyze', 'analyze a recorded bag: RWSE, calibration, collisions, attention'),
     'demo': ('nidm_ros.commands.demo', 'run the main pipeline: simulator, predictor, evaluator, analysis'),
 }

@@ -70,7 +70,7 @@ def _row(cells: list) -> str:
     return '| ' + ' | '.join(str(c) for c in cells) + ' |'
 
 
-def _table(header: list[str], rows: list[list]) -> list[str]:
+def table(header: list[str], rows: list[list]) -> list[str]:
     return [_row(header), _row(['---'] * len(header))] + [_row(r) for r in rows]
 
 
@@ -103,11 +103,19 @@ def intro(results: dict, command: str) -> list[str]:
         'car passing the ramp\'s hard end. The default world\'s ground truth never needs the limit (the training '
         'data are bit-identical with and without it: tests/sim/test_braking.py).',
         '',
-        '**Protocols.**', '', *_table(['protocol', 'what'], protocols), '',
+        '**Protocols.**', '', *table(['protocol', 'what'], protocols), '',
     ]
 
 
-def headline(results: dict) -> list[str]:
+HEADLINE_PROTOCOL = ('Every main-road driver except the lead driven by the model for 10 s after a 3 s true history, all '
+                     'drivers of an episode jointly; the lead replays its true accelerations, the on-ramp car keeps its '
+                     'true merge decision and reacts (its true driver) to the predicted cars.')
+"""What the headline table's protocol is (the built-in world's)."""
+
+
+def headline(results: dict, protocol: str = HEADLINE_PROTOCOL, figure_prefix: str = '',
+             title: str = 'The paper\'s protocol: closed loop, default scenario') -> list[str]:
+    """The collisions and RWSE table of the closed loop; `figure_prefix` names its figures (figures/<prefix>rwse_*)."""
     models = models_of(results, HEADLINE)
     if not models:
         return []
@@ -120,16 +128,15 @@ def headline(results: dict) -> list[str]:
                     + [fmt(at(spd, step_index(p, h))) for h in (5, 10)]
                     + [fmt(at(p['position_outside_share'], horizon_index(p, 5)), 0, 100, ' %'),
                        p['failures']['count']])
-    return ['## The paper\'s protocol: closed loop, default scenario', '',
-            'Every main-road driver except the lead driven by the model for 10 s after a 3 s true history, all '
-            'drivers of an episode jointly; the lead replays its true accelerations, the on-ramp car keeps its '
-            'true merge decision and reacts (its true driver) to the predicted cars. Outside: the share of '
+    return [f'## {title}', '',
+            f'{protocol} Outside: the share of '
             'drivers whose true position lies outside the range of the samples at 5 s '
             f'(calibrated: {100 * 2 / (results["config"]["samples"] + 1):.0f} %). Failures: rollouts with a '
             'non-finite acceleration (the model fails there; its vehicle brakes at the limit instead).', '',
-            *_table(['model', 'collisions', 'position RWSE 1 s [m]', '3 s', '5 s', '10 s', 'speed RWSE 5 s [m/s]',
+            *table(['model', 'collisions', 'position RWSE 1 s [m]', '3 s', '5 s', '10 s', 'speed RWSE 5 s [m/s]',
                      '10 s', 'outside at 5 s', 'failures'], rows), '',
-            '![RWSE of position](figures/rwse_position.png) ![RWSE of speed](figures/rwse_speed.png)', '']
+            f'![RWSE of position](figures/{figure_prefix}rwse_position.png) '
+            f'![RWSE of speed](figures/{figure_prefix}rwse_speed.png)', '']
 
 
 def significance(results: dict, group: str = HEADLINE) -> list[str]:
@@ -154,7 +161,7 @@ def significance(results: dict, group: str = HEADLINE) -> list[str]:
         rows.append(cells)
     return [f'**NIDM against each model** ({group}): the paired differences NIDM − model with their 95 % '
             'intervals, and whether the ordering is significant.', '',
-            *_table(['model', 'Δ position RWSE 5 s [m]', 'Δ 10 s [m]', 'Δ outside at 5 s', 'collisions (Fisher)'],
+            *table(['model', 'Δ position RWSE 5 s [m]', 'Δ 10 s [m]', 'Δ outside at 5 s', 'collisions (Fisher)'],
                     rows), '']
 
 
@@ -171,7 +178,7 @@ def per_seed(results: dict) -> list[str]:
     rollouts = results['groups'][HEADLINE]['models'][models[0]]['per_seed'][seeds[0]]['rollouts']
     return [f'**Seed by seed** (collisions of {rollouts} rollouts · position RWSE at 5 s · at 10 s [m]): a single '
             'seed is one draw of the drivers; the pooled numbers above carry that spread in their intervals.', '',
-            *_table(['model'] + [f'seed {s}' for s in seeds], rows), '']
+            *table(['model'] + [f'seed {s}' for s in seeds], rows), '']
 
 
 def kl_section(results: dict) -> list[str]:
@@ -184,10 +191,11 @@ def kl_section(results: dict) -> list[str]:
             'KL(true ‖ generated) in nats of the pooled distributions over all steps and traces, on 100 equal-width '
             'bins spanning both the true and the generated values of all seeds (the authors\' bins spanned the '
             'generated values only and dropped true values outside them); 10⁻⁷ is added to every bin.', '',
-            *_table(['model', 'headway', 'speed', 'acceleration'], rows), '']
+            *table(['model', 'headway', 'speed', 'acceleration'], rows), '']
 
 
-def calibration_section(results: dict, group: str = HEADLINE, title: str = 'closed loop') -> list[str]:
+def calibration_section(results: dict, group: str = HEADLINE, title: str = 'closed loop',
+                        figure_prefix: str = '') -> list[str]:
     models = models_of(results, group, anchor=False)
     if not models:
         return []
@@ -209,9 +217,9 @@ def calibration_section(results: dict, group: str = HEADLINE, title: str = 'clos
             f'{100 * 2 / (samples + 1):.0f} %); the KS distance of the rank histogram (PIT) at 5 s, with the band '
             'a calibrated predictor shows with the same counts (simulated); the CRPS of position at 5 s (fair '
             'sample estimator).', '',
-            *_table(['model', 'minADE 5 s [m]', 'minFDE 5 s [m]', 'miss rate', f'outside at {times} s',
+            *table(['model', 'minADE 5 s [m]', 'minFDE 5 s [m]', 'miss rate', f'outside at {times} s',
                      'rank KS 5 s (calibrated)', 'CRPS 5 s [m]'], rows), '',
-            f'![calibration](figures/calibration_{group.split("/")[0]}.png)', '']
+            f'![calibration](figures/{figure_prefix}calibration_{group.split("/")[0]}.png)', '']
 
 
 def parameter_section(results: dict) -> list[str]:
@@ -228,7 +236,7 @@ def parameter_section(results: dict) -> list[str]:
             'with the truth, and the coverage of the central 90 % of the samples (from the rank of the truth '
             'among the samples, so a calibrated model covers 90 %; the plain sample quantiles of the earlier '
             f'report cover only {100 * (results["config"]["samples"] - 1) * 0.9 / (results["config"]["samples"] + 1):.0f} % '
-            'when calibrated).', '', *_table(['model', 'parameter', 'rank correlation', 'coverage of the central 90 %'],
+            'when calibrated).', '', *table(['model', 'parameter', 'rank correlation', 'coverage of the central 90 %'],
                                             rows), '']
 
 
@@ -244,19 +252,13 @@ def emergency_section(results: dict) -> list[str]:
             'Share of rollouts in which a vehicle asked for more braking than its driver\'s safe limit b_safe '
             '(3–5 m/s²), or than the 9 m/s² the brakes give: the predicted vehicle, and the vehicles the world '
             'drives in that rollout (the lead and the merger, reacting to the predictions).', '',
-            *_table(['model', 'beyond b_safe', 'beyond the limit', 'others beyond b_safe', 'others beyond the limit'],
+            *table(['model', 'beyond b_safe', 'beyond the limit', 'others beyond b_safe', 'others beyond the limit'],
                     rows), '']
 
 
 def bayes_limit_section(results: dict) -> list[str]:
     if 'idm_filter' not in models_of(results, HEADLINE):
         return ['## The Bayes limit', '', 'The `idm_filter` was not part of this run.', '']
-    limit = pooled(results, HEADLINE, 'idm_filter')
-    rows = []
-    for m in models_of(results, HEADLINE, anchor=False):
-        p = pooled(results, HEADLINE, m)
-        rows.append([NAMES[m]] + [f'{at(p["rwse_position"], step_index(p, h))[0] / at(limit["rwse_position"], step_index(limit, h))[0]:.2f}'
-                                  for h in (1, 3, 5, 10)])
     return ['## The Bayes limit', '',
             '`idm_filter` knows what no predictor of real traffic knows: that every driver is this world\'s IDM with '
             'C-IDM attention, and the world\'s prior over their parameters. From the same 3 s of history it weighs '
@@ -264,7 +266,18 @@ def bayes_limit_section(results: dict) -> list[str]:
             'physics and rolls the world forward with posterior samples. It is the accuracy limit of a world whose '
             'generative model is known, not a model for traffic whose model is unknown; the learned models are '
             'measured against it (position RWSE of each model divided by the filter\'s):', '',
-            *_table(['model', '1 s', '3 s', '5 s', '10 s'], rows), '']
+            *filter_ratio_table(results), '']
+
+
+def filter_ratio_table(results: dict) -> list[str]:
+    """Position RWSE of each learned model divided by the idm_filter's at 1, 3, 5 and 10 s."""
+    limit = pooled(results, HEADLINE, 'idm_filter')
+    rows = []
+    for m in models_of(results, HEADLINE, anchor=False):
+        p = pooled(results, HEADLINE, m)
+        rows.append([NAMES[m]] + [f'{at(p["rwse_position"], step_index(p, h))[0] / at(limit["rwse_position"], step_index(limit, h))[0]:.2f}'
+                                  for h in (1, 3, 5, 10)])
+    return table(['model', '1 s', '3 s', '5 s', '10 s'], rows)
 
 
 def scenario_section(results: dict) -> list[str]:
@@ -292,7 +305,7 @@ def scenario_section(results: dict) -> list[str]:
             'The same protocol in the scenarios of `nidm evaluate --scenario`: dense traffic (N ∈ {10, 11, 12}), '
             'two ramp cars, only aggressive drivers (ψ ∈ [0.8, 1]), only timid ones (ψ ∈ [0, 0.2]). The models were '
             'trained on the default world only.', '',
-            *_table(['scenario', 'model', 'collisions', 'position RWSE 5 s [m]', '10 s [m]'], rows), '',
+            *table(['scenario', 'model', 'collisions', 'position RWSE 5 s [m]', '10 s [m]'], rows), '',
             'NIDM against the CVAE, scenario by scenario: ' + '; '.join(verdicts) + '.', '']
 
 
@@ -318,12 +331,12 @@ def protocols_section(results: dict) -> list[str]:
     return ['## The protocols side by side', '',
             'Position RWSE at 5 s · truth outside the samples at 5 s · collision rate, each protocol on the default '
             'scenario. Only numbers measured under the same protocol belong in one column.', '',
-            *_table(['model'] + [t for _, t in groups], rows), '',
+            *table(['model'] + [t for _, t in groups], rows), '',
             '**The paper\'s counts stand apart.** They were measured under another protocol: the merger replayed its '
             'accelerations blindly, vehicles were points (a collision was a centre distance ≤ 3 m to the leader or '
             'a deciding merger, lateral offset ignored), braking was unlimited, N ∈ {4, 5, 6}, 207 trajectories, '
             'the validation set leaked into the standardization (docs/simulator.md lists every difference). They '
-            'are not comparable with any column above:', '', *_table(['model', 'paper: collisions'], paper), '']
+            'are not comparable with any column above:', '', *table(['model', 'paper: collisions'], paper), '']
 
 
 def service_section(results: dict) -> list[str]:
@@ -348,7 +361,7 @@ def service_section(results: dict) -> list[str]:
             'keeps its speed) nor the merger\'s driver (a mid-range one decides when it merges). Position RWSE at '
             '5 s [m], overall, for predictions made while a merge is still to come and after it, and with oracles '
             'that remove the service\'s assumptions one by one:', '',
-            *_table(['model', 'service', 'merge to come', 'after the merge', 'true merge time', 'true merger and time'],
+            *table(['model', 'service', 'merge to come', 'after the merge', 'true merge time', 'true merger and time'],
                     rows), '', *text, '',
             *calibration_section(results, SERVICE, 'service')]
 
@@ -385,7 +398,7 @@ def interpretability_section(results: dict, figures: dict[str, Path]) -> list[st
     if probes:
         lines += ['Linear probe from the prior\'s latent mean to the driver\'s aggressiveness ψ (5-fold '
                   'cross-validated R², 5000 validation windows):', '',
-                  *_table(['model', 'R²'], [[NAMES[m], f'{r2:.3f}'] for m, r2 in probes.items()]), '',
+                  *table(['model', 'R²'], [[NAMES[m], f'{r2:.3f}'] for m, r2 in probes.items()]), '',
                   '![latent space](figures/latent.png)', '']
     if 'scenario' in figures:
         lines += ['**A scenario like the paper\'s Fig. 4:** the most aggressive evaluation driver that yields to a '
@@ -434,7 +447,7 @@ def goals(results: dict) -> list[tuple[str, str, bool | None]]:
 
 def goals_section(results: dict) -> list[str]:
     rows = [[goal, value, 'yes' if met else ('–' if met is None else '**no**')] for goal, value, met in goals(results)]
-    return ['## Goals', '', *_table(['goal', 'result', 'met'], rows), ''] if rows else []
+    return ['## Goals', '', *table(['goal', 'result', 'met'], rows), ''] if rows else []
 
 
 def timing_section(results: dict) -> list[str]:
@@ -443,7 +456,7 @@ def timing_section(results: dict) -> list[str]:
         for m, entry in content['models'].items():
             rows.append([group, NAMES[m], f'{entry["wall_s"]:.1f}'])
     return ['## Timing', '', 'Wall time of each model\'s jobs summed over the seeds (one thread each):', '',
-            *_table(['protocol/scenario', 'model', 'seconds'], rows), '']
+            *table(['protocol/scenario', 'model', 'seconds'], rows), '']
 
 
 def markdown(results: dict, figures: dict[str, Path], command: str) -> str:

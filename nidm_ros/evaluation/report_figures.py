@@ -27,7 +27,7 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def rwse_figures(results: dict, folder: Path) -> dict[str, Path]:
+def rwse_figures(results: dict, folder: Path, prefix: str = '') -> dict[str, Path]:
     """Pooled RWSE curves of position and speed with their 95 % bands (closed loop, default scenario)."""
     plt = _plt()
     paths = {}
@@ -44,18 +44,18 @@ def rwse_figures(results: dict, folder: Path) -> dict[str, Path]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        paths[f'rwse_{variable}'] = _save(fig, folder / f'rwse_{variable}.png')
+        paths[f'{prefix}rwse_{variable}'] = _save(fig, folder / f'{prefix}rwse_{variable}.png')
     return paths
 
 
-def calibration_figures(results: dict, folder: Path) -> dict[str, Path]:
+def calibration_figures(results: dict, folder: Path, prefix: str = '') -> dict[str, Path]:
     """Rank histograms and reliability curves per model, for the closed loop and the service."""
     from nidm_ros.evaluation.calibration_figures import calibration_figure
     paths = {}
     for group in (HEADLINE, SERVICE):
         models = models_of(results, group, anchor=False)
         if models:
-            name = f'calibration_{group.split("/")[0]}'
+            name = f'{prefix}calibration_{group.split("/")[0]}'
             summaries = {m: pooled(results, group, m)['position_calibration'] for m in models}
             paths[name] = calibration_figure(summaries, folder / f'{name}.png', labels=NAMES,
                                              title=f'position, {group}')
