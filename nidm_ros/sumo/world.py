@@ -337,7 +337,8 @@ def interaction_labels(state: TrafficState, blocked_left: NDArray[np.bool_], dri
     :return: leader, merger, attention, and all the neighbours.
     """
     shape = state.position.shape
-    drivers = Drivers(**{name: np.broadcast_to(a, shape) for name, a in drivers.as_arrays().items()})
+    if drivers.exists.shape != shape:
+        drivers = Drivers(**{name: np.broadcast_to(a, shape) for name, a in drivers.as_arrays().items()})
     neighbours = find_neighbours(state, drivers, config)
     merger = neighbours.merger
     m = np.maximum(merger, 0)
