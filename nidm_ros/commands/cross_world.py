@@ -20,7 +20,7 @@ import dataclasses
 from pathlib import Path
 
 from nidm_ros.nodes.params import field_docs
-from nidm_ros.sumo.cross_world import LEARNED_MODELS, CrossWorldConfig
+from nidm_ros.sumo.cross_world import CrossWorldConfig, LEARNED_MODELS
 
 DEFAULT_OUT = Path('docs/results_sumo.md')
 

@@ -150,7 +150,8 @@ def load_model(config: EvaluationConfig, name: str):
 
 def world_of(config: EvaluationConfig, scenario: str) -> SimConfig:
     """The world of a scenario: the first model's training world with the scenario's and the run's overrides."""
-    return scenario_config(scenario, base=load_model(config, config.models[0])[1].sim_config, overrides=config.overrides)
+    return scenario_config(scenario, base=load_model(config, config.models[0])[1].sim_config,
+                           overrides=config.overrides)
 
 
 def run_job(config: EvaluationConfig, job: Job) -> tuple[Job, summary.DriverTotals, float]:

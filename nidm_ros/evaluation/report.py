@@ -107,9 +107,9 @@ def intro(results: dict, command: str) -> list[str]:
     ]
 
 
-HEADLINE_PROTOCOL = ('Every main-road driver except the lead driven by the model for 10 s after a 3 s true history, all '
-                     'drivers of an episode jointly; the lead replays its true accelerations, the on-ramp car keeps its '
-                     'true merge decision and reacts (its true driver) to the predicted cars.')
+HEADLINE_PROTOCOL = ('Every main-road driver except the lead driven by the model for 10 s after a 3 s true history, '
+                     'all drivers of an episode jointly; the lead replays its true accelerations, the on-ramp car '
+                     'keeps its true merge decision and reacts (its true driver) to the predicted cars.')
 """What the headline table's protocol is (the built-in world's)."""
 
 
@@ -275,8 +275,9 @@ def filter_ratio_table(results: dict) -> list[str]:
     rows = []
     for m in models_of(results, HEADLINE, anchor=False):
         p = pooled(results, HEADLINE, m)
-        rows.append([NAMES[m]] + [f'{at(p["rwse_position"], step_index(p, h))[0] / at(limit["rwse_position"], step_index(limit, h))[0]:.2f}'
-                                  for h in (1, 3, 5, 10)])
+        ratios = [at(p['rwse_position'], step_index(p, h))[0] / at(limit['rwse_position'], step_index(limit, h))[0]
+                  for h in (1, 3, 5, 10)]
+        rows.append([NAMES[m]] + [f'{r:.2f}' for r in ratios])
     return table(['model', '1 s', '3 s', '5 s', '10 s'], rows)
 
 

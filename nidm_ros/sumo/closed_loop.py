@@ -34,24 +34,34 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
+import torch
 
 from nidm_ros.data.dataset import Scaler
-from nidm_ros.data.features import N_FEATURES, scene_features, standardize, state_channels
-from nidm_ros.evaluation.closed_loop import (ProtocolConfig, Rollouts, SimulatorPolicy, bumper_gap, driver_histories,
-                                             predicted_mask, select_episodes, true_futures)
+from nidm_ros.data.features import N_FEATURES, TRACK_CHANNELS
+from nidm_ros.evaluation.closed_loop import (
+    bumper_gap,
+    driver_histories,
+    predicted_mask,
+    ProtocolConfig,
+    Rollouts,
+    select_episodes,
+    SimulatorPolicy,
+    true_futures,
+)
 from nidm_ros.learning.policy import DriverPolicy
 from nidm_ros.learning.scene import observable
-from nidm_ros.prediction.kernel import is_close_call
+from nidm_ros.prediction import kernel as prediction_kernel
+from nidm_ros.prediction.joint import feature_scale
+from nidm_ros.prediction.kernel import is_close_call, Rows
 from nidm_ros.sim import kernel as world_kernel
 from nidm_ros.sim.config import IDM_PARAMETERS, SimConfig
 from nidm_ros.sim.drivers import Drivers
-from nidm_ros.sim.world import NO_VEHICLE, TrafficState, neighbour_array
+from nidm_ros.sim.world import NO_VEHICLE, TrafficState
 from nidm_ros.sumo.config import SumoConfig
 from nidm_ros.sumo.episodes import join_logs, run_episode
 from nidm_ros.sumo.net import RampNetwork
-from nidm_ros.sumo.world import SumoEpisode, interaction_labels
+from nidm_ros.sumo.world import interaction_labels, SumoEpisode
 
 __all__ = ['run_closed_loop']
 
@@ -109,11 +119,14 @@ class _Driver:
                                   channels=observable(torch.as_tensor(channels, dtype=self.dtype)))
         own = policy.world_parameters(self.state)
         self.mode = 'act' if own is None else 'world'
+        self.parameters = np.ascontiguousarray(drivers.parameter_matrix, dtype=np.float64).copy()  # (1, V, 8)
+        self.attended = np.full(drivers.exists.shape, NO_VEHICLE, np.int64)
         if own is not None:  # (B, 8): the built-in world's driver with the policy's parameters
-            self.parameters = np.ascontiguousarray(drivers.parameter_matrix, dtype=np.float64).copy()
             self.parameters[0, slots] = own
-            self.attended = np.full(drivers.exists.shape, NO_VEHICLE, np.int64)
             self.yielding = policy.world_yielding(self.state)
+        self.rows = Rows(np.zeros(len(slots), np.int64), np.asarray(slots, np.int64))
+        self.scale = feature_scale(scaler, episode.config)
+        self.channels, self.features = np.zeros((len(slots), len(TRACK_CHANNELS))), np.zeros((len(slots), N_FEATURES))
         idm, latent = policy.idm_parameters(self.state), policy.latent(self.state)
         self.idm_parameters = None if idm is None else idm.double().numpy()
         self.latent = None if latent is None else latent.double().numpy()
@@ -124,30 +137,33 @@ class _Driver:
         if self.mode == 'sumo':
             return None, labels[2][0, self.slots].astype(np.float64)  # SUMO's interaction label
         if self.mode == 'world':
-            return self._world_demand(state)
-        drivers, config = self.episode.drivers, self.episode.config
-        channels = state_channels(state, drivers, labels[3], prev_accel)[0, self.slots]  # (B, C)
-        fill = np.zeros(N_FEATURES) if self.scaler is None else np.asarray(self.scaler.fill)
-        features = scene_features(channels, fill, config.road.ramp_end)  # (B, 13)
-        if self.scaler is not None:
-            features = standardize(features, self.scaler)
-        action, self.state = self.policy.act(self.state, torch.as_tensor(features, dtype=self.dtype),
-                                             torch.as_tensor(channels, dtype=self.dtype))
+            return self._world_demand(state, labels)
+        traffic, neighbours = self._traffic(state), np.ascontiguousarray(np.stack(labels[3], -1))
+        # the built-in rollout's own inputs: raw channels (B, C) and standardized features (B, 13)
+        prediction_kernel.policy_inputs(traffic, neighbours, np.ascontiguousarray(prev_accel), self.rows, self.scale,
+                                        self.channels, self.features)
+        action, self.state = self.policy.act(self.state, torch.as_tensor(self.features, dtype=self.dtype),
+                                             torch.as_tensor(self.channels, dtype=self.dtype))
         attention = None if action.attention is None else action.attention[:, 1].double().numpy()
         return action.accel.double().numpy(), attention
 
-    def _world_demand(self, state: TrafficState) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        drivers, config = self.episode.drivers, self.episode.config
-        neighbours = neighbour_array(state, drivers, config)  # (1, V, 6)
-        if self.yielding is not None:  # the policy's own sticky yield state at the start
-            merger = neighbours[0, self.slots, world_kernel.MERGER]
-            self.attended[0, self.slots] = np.where(self.yielding, merger, NO_VEHICLE)
-            self.yielding = None
-        traffic = world_kernel.Traffic(
+    def _traffic(self, state: TrafficState) -> world_kernel.Traffic:
+        """The compiled world's view of SUMO's traffic now, with this trace's parameters and yield state."""
+        drivers = self.episode.drivers
+        return world_kernel.Traffic(
             np.ascontiguousarray(state.position), np.ascontiguousarray(state.speed),
             np.ascontiguousarray(state.lateral), np.ascontiguousarray(state.lane, np.int8),
             np.ascontiguousarray(state.merge_state, np.int8), self.attended, drivers.exists_c, drivers.length_c,
             self.parameters)
+
+    def _world_demand(self, state: TrafficState, labels: tuple) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        drivers, config = self.episode.drivers, self.episode.config
+        neighbours = np.ascontiguousarray(np.stack(labels[3], -1))  # (1, V, 6)
+        if self.yielding is not None:  # the policy's own sticky yield state at the start
+            merger = neighbours[0, self.slots, world_kernel.MERGER]
+            self.attended[0, self.slots] = np.where(self.yielding, merger, NO_VEHICLE)
+            self.yielding = None
+        traffic = self._traffic(state)
         decisions = world_kernel.decisions_like(drivers.exists.shape)
         world_kernel.drive(traffic, 0, neighbours, world_kernel.Road.of(config), decisions)
         yields = decisions.attention[0, self.slots].copy()

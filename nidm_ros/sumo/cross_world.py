@@ -17,17 +17,27 @@ Three runs of the closed-loop protocol on the default scenario, pooled like `nid
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import json
 import os
+from pathlib import Path
 import platform
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from nidm_ros.configuration import ConfigError, Validated
-from nidm_ros.evaluation.evaluate import (ANCHOR, DEFAULT_SEEDS, PROTOCOLS, TRAINING_SEED, EvaluationConfig, Task,
-                                          load_model, plan_jobs, pool_results, run_tasks)
+from nidm_ros.evaluation.evaluate import (
+    ANCHOR,
+    DEFAULT_SEEDS,
+    EvaluationConfig,
+    load_model,
+    plan_jobs,
+    pool_results,
+    PROTOCOLS,
+    run_tasks,
+    Task,
+    TRAINING_SEED,
+)
 
 LEARNED_MODELS = ('mlp', 'lstm', 'latent_mlp', 'cvae', 'nidm')
 """The five learned models, trained in each world."""
@@ -71,9 +81,6 @@ class CrossWorldConfig(Validated):
         unknown = [m for m in self.models if m not in LEARNED_MODELS]
         if unknown or not self.models:
             raise ConfigError(f'unknown model(s) {unknown}; known: {", ".join(LEARNED_MODELS)}')
-        for folder in (self.sumo_checkpoints, self.builtin_checkpoints):
-            if not Path(folder).is_dir():
-                raise ConfigError(f'no checkpoint folder {folder}')
         self.evaluation('transfer')  # the rest is the evaluation's to check
         return self
 
@@ -109,6 +116,9 @@ def stored_builtin(config: CrossWorldConfig) -> dict[str, Any] | None:
 def cross_world(config: CrossWorldConfig, progress: bool = True) -> dict[str, Any]:
     """Run the three runs (the built-in one unless stored); return {'runs': {run: results}, ...}."""
     started = time.perf_counter()
+    for folder in (config.sumo_checkpoints, config.builtin_checkpoints):
+        if not Path(folder).is_dir():
+            raise ConfigError(f'no checkpoint folder {folder}')
     stored = stored_builtin(config)
     runs = [r for r in RUNS if r != 'builtin' or stored is None]
     evaluations = {run: config.evaluation(run) for run in runs}
@@ -126,7 +136,8 @@ def cross_world(config: CrossWorldConfig, progress: bool = True) -> dict[str, An
         if run == 'sumo_trained':
             transfer = evaluations['transfer']
             mine.update({job: done[(e, job)] for e, job in done if e == transfer and job.model == ANCHOR})
-        results[run] = {'config': dataclasses.asdict(evaluation), 'protocols': {'closed_loop': PROTOCOLS['closed_loop']},
+        results[run] = {'config': dataclasses.asdict(evaluation),
+                        'protocols': {'closed_loop': PROTOCOLS['closed_loop']},
                         'groups': pool_results(evaluation, mine),
                         'wall_s': sum(seconds for _, seconds in mine.values())}
     if stored is not None:

@@ -14,13 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from nidm_ros.evaluation import report
-from nidm_ros.evaluation.report import HEADLINE, NAMES, at, fmt, models_of, pooled, step_index
+from nidm_ros.evaluation.report import at, HEADLINE, models_of, NAMES, pooled, step_index
 from nidm_ros.sumo.cross_world import RUNS
 
 SUMO_PROTOCOL = ('In SUMO: every main-road driver except the lead driven by the model for 10 s after a 3 s true '
-                 'history (SUMO\'s), all drivers of an episode jointly, through libsumo with SUMO\'s checks off; the '
-                 'lead and the on-ramp car are SUMO\'s drivers, and LC2013 decides the merge, reacting to the '
-                 'predicted cars. The anchor is SUMO\'s own drivers rerun with the episode\'s seed: the truth itself.')
+                 "history (SUMO's), all drivers of an episode jointly, through libsumo with SUMO's checks off; the "
+                 "lead and the on-ramp car are SUMO's drivers, and LC2013 decides the merge, reacting to the "
+                 "predicted cars. The anchor is SUMO's own drivers rerun with the episode's seed: the truth itself.")
 """The headline text of the SUMO runs (nidm_ros.sumo.closed_loop says the details)."""
 PREFIX = {'sumo_trained': 'sumo_', 'transfer': 'sumo_transfer_'}
 """Figure names of each SUMO run: docs/figures/<prefix>rwse_position.png, ..."""
@@ -47,10 +47,10 @@ def filter_section(transfer: dict) -> list[str]:
     if 'idm_filter' not in models_of(transfer, HEADLINE):
         return ['## The IDM filter in SUMO', '', 'The `idm_filter` was not part of this run.', '']
     return ['## The IDM filter in SUMO: a misspecified Bayes limit', '',
-            'In the built-in world the `idm_filter` is the Bayes limit: it knows that every driver is that world\'s '
-            'IDM with C-IDM attention and the prior over their parameters. SUMO\'s drivers are not (EIDM with '
+            "In the built-in world the `idm_filter` is the Bayes limit: it knows that every driver is that world's "
+            "IDM with C-IDM attention and the prior over their parameters. SUMO's drivers are not (EIDM with "
             'reaction time and errors, LC2013 cooperation), so here the same filter is just another model with a '
-            'wrong prior. Position RWSE of each built-in-trained model divided by the filter\'s, in SUMO (below 1: '
+            "wrong prior. Position RWSE of each built-in-trained model divided by the filter's, in SUMO (below 1: "
             'the learned model beats the misspecified filter):', '', *report.filter_ratio_table(transfer), '']
 
 
@@ -102,12 +102,12 @@ def verdict(runs: dict[str, dict]) -> list[str]:
                  f'worse than {", ".join(worse)}' if worse else '',
                  f'not significantly different from {", ".join(tied)}' if tied else '']
         nidm = pooled(results, HEADLINE, 'nidm')
-        lines.append(f'- **{RUNS[run][0].upper() + RUNS[run][1:]}:** NIDM\'s position RWSE at 5 s is '
+        lines.append(f"- **{RUNS[run][0].upper() + RUNS[run][1:]}:** NIDM's position RWSE at 5 s is "
                      f'{_rwse(results, "nidm", 5):.2f} m, {"; ".join(p for p in parts if p)} (paired differences '
                      f'NIDM − model); {nidm["collisions"]["count"]} collisions in {nidm["collisions"]["rollouts"]} '
                      'rollouts.')
     lines += _transfer_sentences(runs)
-    return ['## Where NIDM\'s bias helps, and where not', '',
+    return ["## Where NIDM's bias helps, and where not", '',
             'Written from the numbers above (an ordering counts only where its 95 % interval excludes 0):', '',
             *lines, '']
 
@@ -120,11 +120,11 @@ def _transfer_sentences(runs: dict[str, dict]) -> list[str]:
     lines = []
     if 'nidm' in growth and len(growth) > 1:
         ranked = sorted(growth, key=growth.get)
-        lines.append(f'- **Transfer:** moved from the built-in world to SUMO, NIDM\'s RWSE at 5 s grows by a factor '
+        lines.append(f"- **Transfer:** moved from the built-in world to SUMO, NIDM's RWSE at 5 s grows by a factor "
                      f'{growth["nidm"]:.2f}, rank {ranked.index("nidm") + 1} of {len(growth)} (smallest growth first: '
                      + ', '.join(f'{NAMES[m]} {growth[m]:.2f}' for m in ranked) + '). '
-                     + ('The IDM structure carries over better than the unstructured models.'
-                        if ranked[0] == 'nidm' else 'The IDM structure does not make NIDM the model that transfers best.'))
+                     + ('The IDM structure carries over better than the unstructured models.' if ranked[0] == 'nidm'
+                        else 'The IDM structure does not make NIDM the model that transfers best.'))
     if transfer is not None and trained is not None and _rwse(trained, 'nidm', 5) and _rwse(transfer, 'nidm', 5):
         gains = {m: _rwse(transfer, m, 5) - _rwse(trained, m, 5) for m in growth if _rwse(trained, m, 5)}
         lines.append('- **Training in SUMO** changes the RWSE at 5 s by '
@@ -132,7 +132,7 @@ def _transfer_sentences(runs: dict[str, dict]) -> list[str]:
     f_rwse, n_rwse = _rwse(transfer, 'idm_filter', 5), _rwse(transfer, 'nidm', 5)
     if f_rwse and n_rwse:
         lines.append(f'- **The misspecified filter:** in SUMO the idm_filter reaches {f_rwse:.2f} m at 5 s against '
-                     f'NIDM\'s {n_rwse:.2f} m (transfer); '
+                     f"NIDM's {n_rwse:.2f} m (transfer); "
                      + ('knowing the IDM prior still beats learning it.' if f_rwse < n_rwse
                         else 'the learned NIDM beats the filter whose prior is now wrong.'))
     return lines

@@ -2,8 +2,8 @@
 
 import dataclasses
 import json
-import shutil
 from pathlib import Path
+import shutil
 
 import pytest
 
@@ -38,7 +38,7 @@ def test_the_report_has_the_three_runs_their_tables_figures_and_verdict(run):
     text = out.read_text()
     for heading in ('## SUMO-trained models in SUMO', '## Built-in-trained models in SUMO (the transfer)',
                     '### KL divergence', '### How good the samples are', '## The worlds side by side',
-                    '## Where NIDM\'s bias helps, and where not', '- **Transfer:**'):
+                    "## Where NIDM's bias helps, and where not", '- **Transfer:**'):
         assert heading in text
     for name in ('sumo_rwse_position', 'sumo_transfer_rwse_position', 'sumo_calibration_closed_loop'):
         assert (out.parent / 'figures' / f'{name}.png').stat().st_size > 1000

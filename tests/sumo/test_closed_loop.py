@@ -1,14 +1,13 @@
 """The closed-loop protocol in SUMO: models drive the main road, SUMO the lead and the merger."""
 
 import numpy as np
-import pytest
 import torch
 
-from nidm_ros.evaluation.closed_loop import ProtocolConfig, predicted_mask, select_episodes, simulator_policy_for
+from nidm_ros.evaluation.closed_loop import predicted_mask, ProtocolConfig, select_episodes, simulator_policy_for
 from nidm_ros.evaluation.summary import closed_loop_totals
 from nidm_ros.learning.policy import Action, DriverPolicy
 from nidm_ros.sim import SimConfig
-from nidm_ros.sumo import SumoConfig, simulate
+from nidm_ros.sumo import simulate, SumoConfig
 from nidm_ros.sumo.closed_loop import run_closed_loop
 
 CONFIG = SimConfig()
@@ -106,3 +105,26 @@ def test_a_non_finite_command_is_a_failure_that_brakes_at_the_limit():
     r = run_closed_loop(Scripted(lambda t, rows: np.nan if t == 3 else 0.0), None, CONFIG, PROTOCOL, episodes)
     assert r.failed.all()
     assert np.allclose(r.accel[..., 3], -CONFIG.vehicles.braking_limit)
+
+
+def test_with_merger_replay_the_ramp_car_replays_its_true_accelerations_whatever_the_models_do():
+    from nidm_ros.evaluation.closed_loop import driver_histories
+    from nidm_ros.sumo import SumoEpisode
+    from nidm_ros.sumo.closed_loop import _Driver, _run_trace
+    h0, horizon = PROTOCOL.history_steps, PROTOCOL.horizon_steps
+    episode_index = select_episodes(CONFIG, PROTOCOL)[0]
+    truth = simulate(CONFIG, PROTOCOL.seed, [episode_index], steps=h0 + horizon + 1)
+    mask = predicted_mask(truth.drivers)
+    ramp = np.nonzero(truth.drivers.starts_on_ramp[0] & truth.drivers.exists[0])[0]
+    replay = np.full((horizon, mask.shape[1]), np.nan)
+    replay[:, ramp] = truth.accel[0, h0:h0 + horizon][:, ramp]
+    channels, history = driver_histories(truth, CONFIG, mask, h0, None)
+    with SumoEpisode(CONFIG, PROTOCOL.seed, episode_index) as episode:
+        for _ in range(h0):
+            episode.advance()
+        driver = _Driver(Scripted(lambda t, rows: -20.0), None, episode, np.nonzero(mask[0])[0], history, channels,
+                         torch.Generator())
+        _run_trace(driver, episode, truth.accel[:, h0 - 1], horizon, replay)
+        final = episode.state.position[0]
+    assert np.allclose(final[ramp], truth.position[0, h0 + horizon, ramp], atol=1e-6)  # blind to the braking cars
+    assert (final[mask[0]] < truth.position[0, h0 + horizon][mask[0]] - 1.0).all()  # which did brake
