@@ -8,8 +8,8 @@ them (from docs/results.json when it holds the same seeds and sizes, else run he
 are the fields of nidm_ros.sumo.cross_world.CrossWorldConfig.
 
 Examples:
-  nidm cross-world                                     # the default run (about 20 min on 2 cores)
-  nidm cross-world --seeds 7 11 23 31 43               # the five seeds of nidm evaluate
+  nidm cross-world                                     # the default run: one seed (about 20 min on 2 cores)
+  nidm cross-world --seeds 7 11 23 31 43               # the five seeds of nidm evaluate (five times as long)
   nidm cross-world --models nidm cvae --trajectories 20 --samples 2 --out runs/sumo/results_sumo.md
 """
 

@@ -45,9 +45,11 @@ FILTER = 'idm_filter'
 RUNS = {'sumo_trained': 'SUMO-trained models in SUMO', 'transfer': 'built-in-trained models in SUMO (the transfer)',
         'builtin': 'built-in-trained models in the built-in world'}
 """The three runs of a cross-world evaluation."""
-SUMO_SEEDS = (7, 11, 23)
-"""SUMO's evaluation seeds by default: three of DEFAULT_SEEDS, so that the run fits about 20 min on 2 cores
-(SUMO steps one trace at a time; measured per (model, seed) in the report's timing table)."""
+SUMO_SEEDS = (7,)
+"""SUMO's evaluation seeds by default: the first of DEFAULT_SEEDS only (210 drivers × 10 traces = 2100 rollouts
+per model, the paper's count), so that the run fits about 20 min on 2 cores. SUMO steps one trace at a time with
+the policy in torch: about 200 CPU seconds per (model, seed) against well under 1 s in the built-in world
+(bench/bench_sumo_closed_loop.py), and a run has 12 SUMO jobs per seed. `--seeds` runs more."""
 
 
 @dataclass(frozen=True)
