@@ -35,11 +35,6 @@ class Scripted(DriverPolicy):
         return Action(accel, None), {**state, 't': state['t'] + 1}
 
 
-def _episode_with_a_merger():
-    """The first evaluation episode whose ramp car interacts (so that the lead and merger matter)."""
-    return select_episodes(CONFIG, PROTOCOL)[:1]
-
-
 def test_rollouts_have_the_protocols_shapes_and_policy_calls_are_batched_per_trace():
     episodes = select_episodes(CONFIG, PROTOCOL)
     policy = Scripted(lambda t, rows: 0.0)
@@ -63,7 +58,8 @@ def test_rollouts_have_the_protocols_shapes_and_policy_calls_are_batched_per_tra
 
 
 def test_commanding_the_true_accelerations_reproduces_sumos_truth_and_the_lead_and_merger_follow_sumo():
-    episodes = _episode_with_a_merger()
+    # without EIDM's errors, whose draws could depend on whether SUMO or a command drives the followers
+    episodes = select_episodes(CONFIG, PROTOCOL)[:1]
     h0, horizon = PROTOCOL.history_steps, PROTOCOL.horizon_steps
     truth = simulate(CONFIG, PROTOCOL.seed, episodes, steps=h0 + horizon + 1, sumo=EXACT)
     slots = np.nonzero(predicted_mask(truth.drivers)[0])[0]
