@@ -6,7 +6,9 @@ imperfection, LC2013 merges, an acceleration lane with a hard end. Drivers are d
 exactly as in the built-in world, and episodes are logged as the built-in world's
 `EpisodeLog`. The public surface: `SumoConfig`, `SumoEpisode` (one episode stepped by the
 caller, the closed loop's entry point), `simulate` (batches in parallel processes) and the
-network (`RampNetwork`, `network_file`). See docs/sumo.md.
+network (`RampNetwork`, `network_file`). The closed-loop protocol in SUMO
+(`nidm_ros.sumo.closed_loop`) and the cross-world evaluation (`nidm_ros.sumo.cross_world`,
+`nidm_ros.sumo.report`) need torch and are imported from their modules. See docs/sumo.md.
 """
 
 from nidm_ros.sumo.config import CAR_FOLLOWING_MODELS, LANE_CHANGE_MODELS, SumoConfig, SumoError
