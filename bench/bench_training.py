@@ -27,6 +27,7 @@ ROOT = common.ROOT
 
 import torch  # noqa: E402
 
+from nidm_ros.configuration import ConfigError  # noqa: E402
 from nidm_ros.data.dataset import Dataset  # noqa: E402
 from nidm_ros.learning.batches import WindowData  # noqa: E402
 from nidm_ros.learning.checkpoint import CheckpointError, read_checkpoint  # noqa: E402
@@ -53,8 +54,8 @@ def main() -> int:
     checkpoint = args.checkpoint or ROOT / 'models' / f'{args.model}.pt'
     try:
         shipped = read_checkpoint(checkpoint)
-        config = TrainConfig(**shipped['train_config'])
-    except CheckpointError as error:
+        config = TrainConfig.of_mapping(shipped['train_config'])
+    except (CheckpointError, ConfigError) as error:
         print(f'({error}; using the default training configuration)')
         shipped, config = None, TrainConfig()
     torch.set_num_threads(config.threads)
@@ -77,8 +78,7 @@ def main() -> int:
     policy = build_policy(args.model, default_config(args.model, dataset.sim_config), dataset.scaler)
     objective = Objective(policy)
     optimiser = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
-    sim = dataset.sim_config
-    context = LossContext.create(dataset.scaler, sim.road.ramp_end, sim.road.dt)
+    context = LossContext.of_data(data, rollout_loss=config.rollout_loss)
     generator = torch.Generator().manual_seed(0)
 
     def train_step():

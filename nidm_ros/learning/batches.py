@@ -30,6 +30,8 @@ class Batch(NamedTuple):
     """(B, F) true ego accelerations a^t..a^{t+F−1} [m/s²]."""
     displacement: torch.Tensor
     """(B, F) true ego displacement x^{t+k} − x^t for k = 1..F [m]."""
+    speed: torch.Tensor
+    """(B, F) true ego speeds v^{t+1}..v^{t+F} [m/s]."""
     history_accel: torch.Tensor
     """(B, H) true ego accelerations at the history rows a^{t−H+1}..a^t [m/s²] (Latent-MLP's targets)."""
 
@@ -58,6 +60,7 @@ class WindowData:
         self.tracks = observable(tracks)
         self.positions = tracks[..., CH['ego_position']].contiguous()
         self.accels = tracks[..., CH['ego_accel']].contiguous()
+        self.speeds = tracks[..., CH['ego_speed']].contiguous()
         self.features = self.scaler.features(tracks).contiguous()  # (tracks, steps, 13)
         assert self.features.shape[-1] == N_FEATURES
         self.windows = torch.from_numpy(dataset.windows).long()
@@ -84,5 +87,31 @@ class WindowData:
             channels=self.tracks[track2, future_rows],
             accel=self.accels[track2, future_rows],
             displacement=positions - self.positions[track, start][:, None],
+            speed=self.speeds[track2, future_rows + 1],
             history_accel=self.accels[track2, history_rows],
         )
+
+    def speed_change_std(self) -> torch.Tensor:
+        """(F,) std of the ego's speed change v^{t+k} − v^t, k = 1..F, over the training windows [m/s]."""
+        track, start = self.windows[self.train_index, 0], self.windows[self.train_index, 1]
+        rows = start[:, None] + torch.arange(0, self.future_steps + 1)  # (B, F + 1): t..t+F
+        speed = self.speeds[track[:, None], rows].double()
+        return (speed[:, 1:] - speed[:, :1]).std(dim=0).clamp_min(1e-6).float()
+
+    def validation_split(self, holdout: float, seed: int = 2021) -> tuple[torch.Tensor, torch.Tensor]:
+        """
+        Split the validation windows by episode into a selection part (training's validation loss,
+        the choice of epoch) and a calibration part held out from it (the choice of recipe, `diagnose`).
+
+        :param holdout: share of the validation episodes held out, in [0, 1).
+        :param seed: the split's seed (episodes drawn by a fixed permutation).
+        :return: (selection, calibration) window indices; the calibration part is empty for holdout 0.
+        """
+        if not 0.0 <= holdout < 1.0:
+            raise ValueError(f'validation_split: holdout must be in [0, 1), got {holdout}')
+        episode = torch.as_tensor(self.dataset.track_info['episode'])[self.windows[self.val_index, 0]]  # (V,)
+        episodes = torch.unique(episode)
+        order = torch.randperm(len(episodes), generator=torch.Generator().manual_seed(seed))
+        held = episodes[order[:int(round(holdout * len(episodes)))]]
+        calibration = torch.isin(episode, held)
+        return self.val_index[~calibration], self.val_index[calibration]

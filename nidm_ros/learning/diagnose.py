@@ -3,10 +3,18 @@ A quick check of trained checkpoints on validation windows, without the closed-l
 
 Each checkpoint rolls out K prior samples per validation window over the 5 s future with the
 other vehicles teacher-forced from the data (the training rollout, at test time), and reports
-the RWSE of position and speed at 1, 3 and 5 s, and for NIDM the Spearman rank correlation of
-the estimated θ_IDM (mean over samples) with the drivers' true parameters, and the mean merger
+the RWSE of position and speed at 1, 3 and 5 s; how calibrated the samples are: the share of
+windows whose true position lies outside the samples' range (calibrated: 2/(K + 1)) and the KS
+distance of the rank histogram from uniform (with a calibrated predictor's for the same counts)
+at 1, 3 and 5 s; and for NIDM the coverage of the true θ_IDM by the central 90 % of its samples
+(calibrated: (K − 1)·0.9/(K + 1), 73.6 % at K = 10), the Spearman rank correlation of the
+estimated θ_IDM (mean over samples) with the drivers' true parameters, and the mean merger
 attention where the simulated driver did and did not yield. The closed-loop evaluation proper
 is `nidm evaluate`.
+
+The windows are drawn from the calibration split by default: the validation episodes that the
+checkpoint's training held out of its validation loss (`TrainConfig.calibration_holdout`), so
+that a recipe chosen on these figures was chosen on data that chose nothing else.
 
   .venv/bin/python -m nidm_ros.learning.diagnose models/nidm.pt models/cvae.pt
 """
@@ -14,6 +22,7 @@ is `nidm evaluate`.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -23,12 +32,19 @@ import torch
 from nidm_ros.data.dataset import Dataset
 from nidm_ros.data.features import CH
 from nidm_ros.learning.batches import WindowData
+from nidm_ros.errors import InputError
+from nidm_ros.evaluation.calibration import (calibrated_interval_coverage, calibrated_outside_share,
+                                             calibrated_rank_ks, horizon_indices, outside_range, parameter_coverage,
+                                             pit_ranks, rank_histogram, rank_ks)
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.objective import rollout
 from nidm_ros.learning.scene import FeatureScaler
+from nidm_ros.learning.train import TrainConfig
 from nidm_ros.sim.config import IDM_PARAMETERS
 
 HORIZONS_S = (1.0, 3.0, 5.0)
+THETA_LEVEL = 0.9
+"""Nominal level of the central θ_IDM interval whose coverage is reported."""
 
 
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
@@ -37,13 +53,44 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.corrcoef(*ranks)[0, 1])
 
 
+def sample_calibration(position: np.ndarray, true_position: np.ndarray, dt: float,
+                       theta: np.ndarray | None = None, true_theta: np.ndarray | None = None) -> dict:
+    """
+    How calibrated K sampled futures (and θ_IDM samples) are, at HORIZONS_S.
+
+    :param position: (m, K, F) sampled positions [m].
+    :param true_position: (m, F) true positions [m].
+    :param dt: Δt [s].
+    :param theta: (m, K, 5) sampled θ_IDM, or None.
+    :param true_theta: (m, 5) the drivers' true θ_IDM.
+    :return: 'outside' {horizon s: share}, 'rank_ks' {horizon s: KS distance}, their calibrated
+        references 'calibrated_outside' and 'calibrated_rank_ks' (mean), and with θ 'theta_coverage'
+        {parameter: share inside the central 90 %} and 'calibrated_theta_coverage'.
+    """
+    drivers, samples, steps = position.shape
+    horizons = [h for h in HORIZONS_S if round(h / dt) <= steps]
+    index = horizon_indices(horizons, dt, steps)
+    outside = outside_range(position, true_position, index).mean(axis=0)  # (S,)
+    ks = rank_ks(rank_histogram(pit_ranks(position, true_position, index), samples))  # (S,)
+    out = {'samples': samples, 'windows': drivers,
+           'outside': {h: float(v) for h, v in zip(horizons, outside)},
+           'rank_ks': {h: float(v) for h, v in zip(horizons, ks)},
+           'calibrated_outside': calibrated_outside_share(samples),
+           'calibrated_rank_ks': calibrated_rank_ks(drivers, samples).mean}
+    if theta is not None and true_theta is not None:
+        covered = parameter_coverage(theta, true_theta, THETA_LEVEL).mean(axis=0)  # (5,)
+        out['theta_coverage'] = {name: float(v) for name, v in zip(IDM_PARAMETERS, covered)}
+        out['calibrated_theta_coverage'] = calibrated_interval_coverage(samples, THETA_LEVEL)
+    return out
+
+
 @torch.no_grad()
 def diagnose(path: Path, data: WindowData, windows: torch.Tensor, samples: int, seed: int) -> dict:
     """
     Teacher-forced prior rollouts of one checkpoint on the given validation windows.
 
-    :return: 'rwse_position' and 'rwse_speed' {horizon s: value}, and for NIDM 'spearman'
-        {parameter: ρ} and 'attention' {'yielding': mean w_m, 'not_yielding': mean w_m}.
+    :return: 'rwse_position' and 'rwse_speed' {horizon s: value}, the keys of `sample_calibration`,
+        and for NIDM 'spearman' {parameter: ρ} and 'attention' {'yielding': mean w_m, 'not_yielding': mean w_m}.
     """
     policy, info = load_checkpoint(path)
     dataset, dt = data.dataset, info.dt
@@ -65,11 +112,15 @@ def diagnose(path: Path, data: WindowData, windows: torch.Tensor, samples: int, 
             out['rwse_position'][horizon] = float(((position[..., k] - true_x[:, None, k]) ** 2).mean().sqrt())
             out['rwse_speed'][horizon] = float(((speed[..., k] - true_v[:, None, k]) ** 2).mean().sqrt())
     theta = policy.idm_parameters(state)
-    if theta is not None:
-        estimate = theta.view(len(windows), samples, -1).mean(1).numpy()
-        tracks = track.numpy()
-        out['spearman'] = {name: spearman(estimate[:, i], dataset.track_info[name][tracks])
-                           for i, name in enumerate(IDM_PARAMETERS)}
+    tracks = track.numpy()
+    true_theta = np.stack([dataset.track_info[name][tracks] for name in IDM_PARAMETERS], axis=-1)  # (m, 5)
+    sampled_theta = None if theta is None else theta.view(len(windows), samples, -1).double().numpy()  # (m, K, 5)
+    if samples >= 2:
+        out.update(sample_calibration(position.double().numpy(), true_x.double().numpy(), dt, sampled_theta,
+                                      true_theta))
+    if sampled_theta is not None:
+        estimate = sampled_theta.mean(1)
+        out['spearman'] = {name: spearman(estimate[:, i], true_theta[:, i]) for i, name in enumerate(IDM_PARAMETERS)}
     if result.attention is not None:
         yielding = dataset.tracks[tracks[:, None], (start[:, None] + torch.arange(steps)).numpy(), CH['attention']] > 0
         w_merger = result.attention[..., 1].view(len(windows), samples, steps).mean(1).numpy()
@@ -78,29 +129,72 @@ def diagnose(path: Path, data: WindowData, windows: torch.Tensor, samples: int, 
     return out
 
 
+def diagnosis_windows(data: WindowData, checkpoint: Path, split: str, count: int, seed: int) -> torch.Tensor:
+    """
+    `count` random windows (fixed seed) of a validation split: 'calibration' (the episodes the
+    checkpoint's training held out of its validation loss), 'selection' (the rest) or 'validation' (all).
+    """
+    _, info = load_checkpoint(checkpoint)
+    trained = TrainConfig.of_mapping(info.train_config)  # older checkpoints: today's default split
+    selection, calibration = data.validation_split(trained.calibration_holdout, trained.seed)
+    index = {'calibration': calibration, 'selection': selection, 'validation': data.val_index}[split]
+    if len(index) == 0:
+        raise InputError(f'{checkpoint}: its training held no validation episodes out (calibration_holdout 0); '
+                         'use --split validation')
+    order = torch.randperm(len(index), generator=torch.Generator().manual_seed(seed))
+    return index[order[:count]]
+
+
+def _print(path: Path, out: dict) -> None:
+    line = '  '.join(f'{h:g} s {out["rwse_position"][h]:.3f} m / {out["rwse_speed"][h]:.3f} m/s'
+                     for h in out['rwse_position'])
+    print(f'{path.name}: RWSE position / speed at {line}')
+    if 'outside' in out:
+        outside = ', '.join(f'{h:g} s {100 * v:.1f} %' for h, v in out['outside'].items())
+        ks = ', '.join(f'{v:.3f}' for v in out['rank_ks'].values())
+        print(f'  truth outside the samples at {outside} (calibrated {100 * out["calibrated_outside"]:.1f} %); '
+              f'rank KS {ks} (calibrated {out["calibrated_rank_ks"]:.3f})')
+    if 'theta_coverage' in out:
+        print('  θ_IDM inside the central 90 %: ' + ', '.join(f'{k} {100 * v:.1f} %' for k, v in
+                                                         out['theta_coverage'].items())
+              + f' (calibrated {100 * out["calibrated_theta_coverage"]:.1f} %)')
+    if 'spearman' in out:
+        print('  Spearman ρ of θ_IDM vs truth: ' + ', '.join(f'{k} {v:.3f}' for k, v in out['spearman'].items()))
+    if 'attention' in out:
+        print(f'  mean w_merger: {out["attention"]["yielding"]:.3f} where the driver yielded, '
+              f'{out["attention"]["not_yielding"]:.4f} elsewhere')
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('checkpoints', type=Path, nargs='+')
     parser.add_argument('--dataset', type=Path, default=Path('data/dataset.npz'))
-    parser.add_argument('--windows', type=int, default=3000, help='validation windows (random, fixed seed)')
+    parser.add_argument('--split', choices=('calibration', 'selection', 'validation'), default='calibration',
+                        help='which validation windows (default: the calibration split the training held out)')
+    parser.add_argument('--windows', type=int, default=3000, help='windows of the split (random, fixed seed)')
     parser.add_argument('--samples', type=int, default=10, help='prior samples per window')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--json', type=Path, help='also write the figures to this file')
     args = parser.parse_args(argv)
+    if args.windows < 1 or args.samples < 1:
+        print('error: --windows and --samples must be >= 1', file=sys.stderr)
+        return 2
     torch.set_num_threads(1)
-    data = WindowData(Dataset.load(args.dataset))
-    order = torch.randperm(len(data.val_index), generator=torch.Generator().manual_seed(args.seed))
-    windows = data.val_index[order[:args.windows]]
-    print(f'{len(windows)} validation windows × {args.samples} prior samples, other vehicles from the data')
-    for path in args.checkpoints:
-        out = diagnose(path, data, windows, args.samples, args.seed)
-        line = '  '.join(f'{h:g} s {out["rwse_position"][h]:.3f} m / {out["rwse_speed"][h]:.3f} m/s'
-                         for h in out['rwse_position'])
-        print(f'{path.name}: RWSE position / speed at {line}')
-        if 'spearman' in out:
-            print('  Spearman ρ of θ_IDM vs truth: ' + ', '.join(f'{k} {v:.3f}' for k, v in out['spearman'].items()))
-        if 'attention' in out:
-            print(f'  mean w_merger: {out["attention"]["yielding"]:.3f} where the driver yielded, '
-                  f'{out["attention"]["not_yielding"]:.4f} elsewhere')
+    try:
+        data = WindowData(Dataset.load(args.dataset))
+        results = {}
+        for path in args.checkpoints:
+            windows = diagnosis_windows(data, path, args.split, args.windows, args.seed)
+            if not results:
+                print(f'{len(windows)} {args.split} windows × {args.samples} prior samples, '
+                      'other vehicles from the data')
+            results[str(path)] = out = diagnose(path, data, windows, args.samples, args.seed)
+            _print(path, out)
+    except InputError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
     return 0
 
 

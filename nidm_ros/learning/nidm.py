@@ -34,7 +34,8 @@ from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import CH, N_FEATURES
 from nidm_ros.learning.batches import Batch
 from nidm_ros.learning.idm_layer import ACCEL_CLIP, ParameterBounds, bounded_parameters, idm_acceleration, parameter_bounds
-from nidm_ros.learning.objective import LossContext, gaussian_kl, rollout, rollout_losses
+from nidm_ros.learning.objective import (LossContext, gaussian_kl, parameter_spread, rollout, rollout_losses,
+                                         sample_score)
 from nidm_ros.learning.policy import (HEAD_IDM_ATTENTION, Action, CompiledStep, DriverPolicy, StepWeights,
                                       empty_head, layer_arrays)
 from nidm_ros.learning.scene import repeat_rows
@@ -232,14 +233,40 @@ class LatentRolloutPolicy(DriverPolicy):
 
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
         """
-        Closed-loop rollout loss L_a + L_x + β·KL on one posterior sample per window.
+        The closed-loop rollout loss that `context.rollout_loss` configures (see nidm_ros.learning.objective).
 
-        With prior_rollout_fraction p > 0, a random share p of the training windows is rolled out
-        with Z from the prior instead: an unbiased one-rollout estimate of Sohn et al.'s (2015)
-        hybrid objective (1 − p)·L_CVAE + p·L_GSNN, which trains the prior for what it is used
-        for at test time. context.from_prior rolls every window out from the prior.
+        Huber terms (huber_rollout): one rollout per window from the posterior; with
+        prior_rollout_fraction p > 0 a random share p of the training windows is rolled out with
+        Z from the prior instead, an unbiased one-rollout estimate of Sohn et al.'s (2015) hybrid
+        objective (1 − p)·L_CVAE + p·L_GSNN; context.from_prior rolls every window out from the
+        prior. Score terms: K rollouts per window with Z from the prior, scored by a proper
+        scoring rule, and the spread bonus on their θ_IDM.
+
+        :return: {'loss': the total, 'kl', and 'accel', 'displacement' and/or 'score', 'theta_spread'}.
         """
+        config = context.rollout_loss
         h_x, prior, posterior = self.encoder(batch.history, batch.future)
+        kl = gaussian_kl(posterior.mean, posterior.log_std, prior.mean, prior.log_std).mean()
+        total = self.config.kl_weight * context.kl_scale * kl
+        terms: dict[str, torch.Tensor] = {}
+        if config.huber_rollout:
+            terms.update(self._huber_terms(batch, context, h_x, prior, posterior))
+            total = total + terms['accel'] + terms['displacement']
+        if config.samples_rolled_out:
+            samples = config.prior_samples
+            state = self.start(repeat_rows(h_x, samples), prior.sample(samples))  # B·K rows, sample-major
+            result, state = rollout(self, state, repeat_rows(batch.channels, samples), context.features, context.dt)
+            terms['score'] = sample_score(result, batch, context, samples)
+            total = total + config.score_weight * terms['score']
+            theta, scale = self.idm_parameters(state), self.parameter_scale()
+            if theta is not None and scale is not None:
+                terms['theta_spread'] = parameter_spread(theta.view(len(h_x), samples, -1), scale)  # (B, K, 5)
+                total = total - config.theta_spread_weight * terms['theta_spread']
+        return {'loss': total, **terms, 'kl': kl}
+
+    def _huber_terms(self, batch: Batch, context: LossContext, h_x: torch.Tensor, prior: Gaussian,
+                     posterior: Gaussian) -> dict[str, torch.Tensor]:
+        """The single-sample Huber losses L_a and L_x of one rollout per window (paper eqs. 8–9)."""
         if context.from_prior:
             latent = prior.sample(1)
         else:
@@ -249,10 +276,11 @@ class LatentRolloutPolicy(DriverPolicy):
                 from_prior = torch.rand(latent.shape[0], 1) < fraction  # (B, 1)
                 latent = torch.where(from_prior, prior.sample(1), latent)
         result, _ = rollout(self, self.start(h_x, latent), batch.channels, context.features, context.dt)
-        terms = rollout_losses(self, result, batch, context)
-        kl = gaussian_kl(posterior.mean, posterior.log_std, prior.mean, prior.log_std).mean()
-        total = terms['accel'] + terms['displacement'] + self.config.kl_weight * context.kl_scale * kl
-        return {'loss': total, **terms, 'kl': kl}
+        return rollout_losses(self, result, batch, context)
+
+    def parameter_scale(self) -> torch.Tensor | None:
+        """(5,) the width of each θ_IDM parameter's range, the scale of the spread bonus; None without θ_IDM."""
+        return None
 
     def latent(self, state: Any) -> torch.Tensor:
         return state.latent
@@ -317,6 +345,9 @@ class NIDM(LatentRolloutPolicy):
 
     def idm_parameters(self, state: NIDMState) -> torch.Tensor:
         return state.parameters
+
+    def parameter_scale(self) -> torch.Tensor:
+        return torch.tensor([abs(high - low) for low, high in self.config.parameter_bounds], dtype=torch.float32)
 
     def compiled(self, state: NIDMState, horizon: int) -> CompiledStep:
         """The attention network and the IDM head: `act` as data (tested equal)."""

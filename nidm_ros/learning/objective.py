@@ -2,28 +2,81 @@
 Training objectives: what a loss sees besides the batch, the closed-loop rollout loss of NIDM
 and the CVAE (paper eqs. 6–10), and the module that DistributedDataParallel wraps.
 
-The rollout loss is L = Huber(â − a) + Huber(x̂ − x) + β·KL on standardised targets: the
-acceleration by its scalar training mean and std, the displacement x^{t+k} − x^t by its mean
-and std at each step k. The KL is the mean over latent dimensions of KL(Q(Z|h_x,h_y) ‖ P(Z|h_x))
-(the authors' reduction, which is what their β = 0.02 was tuned for).
+The rollout loss (`RolloutLossConfig` says which terms) is, on standardized targets,
+
+  L = [Huber(â − a) + Huber(x̂ − x)]  +  w·S(K prior rollouts)  +  β·KL  −  w_θ·spread(θ_IDM)
+
+- the paper's single-sample Huber losses (optional): the acceleration standardized by its scalar
+  training mean and std, the displacement x^{t+k} − x^t by its mean and std at each step k;
+- S, a proper scoring rule (`nidm_ros.learning.scores`) over K rollouts with Z drawn from the
+  prior, the test-time behaviour: the fair CRPS per step of the displacement (standardized as
+  above) plus that of the speed change v^{t+k} − v^t (by its std at each step k), or the energy
+  score of the two standardized trajectories together; it rewards samples as wide as the truth's
+  spread, which no single-sample loss does;
+- the KL, the mean over latent dimensions of KL(Q(Z|h_x,h_y) ‖ P(Z|h_x)) (the authors' reduction,
+  which is what their β = 0.02 was tuned for);
+- a small bonus on the spread of the K samples' θ_IDM (each parameter's std over the samples as a
+  share of its range), which keeps the decoded parameters from collapsing onto one value.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple, Sequence
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from nidm_ros.configuration import ConfigError, Validated
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import CH
-from nidm_ros.learning.batches import Batch
+from nidm_ros.learning.batches import Batch, WindowData
 from nidm_ros.learning.policy import DriverPolicy
 from nidm_ros.learning.scene import FeatureScaler, integrate, with_ego_state
+from nidm_ros.learning.scores import energy_score, fair_crps
 
 _POSITION, _SPEED, _PREV_ACCEL = CH['ego_position'], CH['ego_speed'], CH['ego_prev_accel']
+SCORES = ('crps', 'energy', 'none')
+"""The scoring rules a rollout loss can use ('none': no sampled rollouts)."""
+
+
+@dataclass(frozen=True)
+class RolloutLossConfig(Validated):
+    """Which terms the closed-loop rollout loss of NIDM and the CVAE has; every default in one place."""
+
+    prior_samples: int = 8
+    """K, rollouts per training window with Z drawn from the prior, scored together (>= 2)."""
+    score: str = 'crps'
+    """The proper scoring rule over the K rollouts: 'crps' (fair CRPS per step of displacement and
+    speed), 'energy' (energy score of both trajectories) or 'none'."""
+    score_weight: float = 1.0
+    """w, the weight of the score."""
+    huber_rollout: bool = False
+    """Keep the paper's single-sample Huber losses on one posterior (or, by the model's
+    prior_rollout_fraction, prior) rollout beside the score."""
+    theta_spread_weight: float = 0.01
+    """w_θ, the bonus on the spread of the K samples' θ_IDM (models with an IDM layer)."""
+
+    def validate(self) -> 'RolloutLossConfig':
+        if self.score not in SCORES:
+            raise ConfigError(f"rollout loss: score must be one of {', '.join(SCORES)}, got {self.score!r}")
+        if self.score != 'none' and self.prior_samples < 2:
+            raise ConfigError(f'rollout loss: a score needs prior_samples >= 2, got {self.prior_samples}')
+        if not self.score_weight >= 0 or not self.theta_spread_weight >= 0:
+            raise ConfigError('rollout loss: score_weight and theta_spread_weight must be >= 0')
+        if self.score == 'none' and not self.huber_rollout:
+            raise ConfigError("rollout loss: score 'none' needs huber_rollout (else nothing is fitted)")
+        return self
+
+    @property
+    def samples_rolled_out(self) -> bool:
+        """Whether the loss rolls out K prior samples per window."""
+        return self.score != 'none'
+
+
+HUBER_ONLY = RolloutLossConfig(score='none', huber_rollout=True, theta_spread_weight=0.0)
+"""The earlier recipe: one rollout per window, Huber losses and KL only."""
 
 
 @dataclass
@@ -43,15 +96,28 @@ class LossContext:
     huber_delta: float = 1.0
     """δ of the Huber losses, in standard deviations."""
     from_prior: bool = False
-    """Roll out with Z drawn from the prior instead of the posterior (test-time behaviour)."""
+    """Roll out the Huber losses' sample with Z drawn from the prior instead of the posterior."""
+    rollout_loss: RolloutLossConfig = field(default_factory=RolloutLossConfig)
+    """Which terms the rollout loss has."""
+    speed_change_std: torch.Tensor | None = None
+    """(F,) std of the speed change v^{t+k} − v^t over the training windows [m/s]; the score needs it."""
 
     @staticmethod
-    def create(scaler: Scaler, ramp_end: float, dt: float, **kwargs: Any) -> 'LossContext':
-        """Build a context from a dataset scaler."""
+    def create(scaler: Scaler, ramp_end: float, dt: float, speed_change_std: Sequence[float] | None = None,
+               **kwargs: Any) -> 'LossContext':
+        """Build a context from a dataset scaler (and the speed statistics, which the score needs)."""
+        speed = None if speed_change_std is None else torch.as_tensor(speed_change_std, dtype=torch.float32)
         return LossContext(features=FeatureScaler(scaler, ramp_end), dt=dt,
                            displacement_mean=torch.tensor(scaler.displacement_mean, dtype=torch.float32),
                            displacement_std=torch.tensor(scaler.displacement_std, dtype=torch.float32),
-                           **kwargs)
+                           speed_change_std=speed, **kwargs)
+
+    @staticmethod
+    def of_data(data: WindowData, **kwargs: Any) -> 'LossContext':
+        """Build a context from a dataset's windows: its scaler and its training windows' speed statistics."""
+        sim = data.dataset.sim_config
+        return LossContext.create(data.dataset.scaler, sim.road.ramp_end, sim.road.dt,
+                                  speed_change_std=data.speed_change_std(), **kwargs)
 
 
 class Rollout(NamedTuple):
@@ -127,6 +193,46 @@ def rollout_losses(policy: DriverPolicy, result: Rollout, batch: Batch,
     true_x = (batch.displacement - context.displacement_mean) / context.displacement_std
     return {'accel': F.huber_loss(predicted_a, true_a, delta=context.huber_delta),
             'displacement': F.huber_loss(predicted_x, true_x, delta=context.huber_delta)}
+
+
+def sample_score(result: Rollout, batch: Batch, context: LossContext, samples: int) -> torch.Tensor:
+    """
+    The configured proper score of K rollouts per window against the data, on standardized targets.
+
+    'crps': the fair CRPS of the displacement (by its std at each step) plus that of the speed
+    change (by its std at each step), each averaged over windows and steps; 'energy': the energy
+    score of both standardized trajectories as one 2F-vector, divided by √(2F) (so that a unit
+    error at every entry scores 1, as for the CRPS).
+
+    :param result: rollouts of B·K rows, sample-major (row b·K + k is sample k of window b).
+    :param samples: K.
+    :return: a scalar.
+    """
+    if context.speed_change_std is None:
+        raise ValueError('sample_score: the loss context lacks the speed statistics (use LossContext.of_data)')
+    windows, steps = batch.accel.shape
+    x0 = batch.channels[:, 0, _POSITION][:, None, None]  # (B, 1, 1)
+    v0 = batch.channels[:, 0, _SPEED][:, None, None]
+    displacement = (result.position.view(windows, samples, steps) - x0) / context.displacement_std  # (B, K, F)
+    speed = (result.speed.view(windows, samples, steps) - v0) / context.speed_change_std  # (B, K, F)
+    true_displacement = batch.displacement / context.displacement_std  # (B, F)
+    true_speed = (batch.speed - v0[:, 0]) / context.speed_change_std  # (B, F)
+    if context.rollout_loss.score == 'crps':
+        return fair_crps(displacement, true_displacement).mean() + fair_crps(speed, true_speed).mean()
+    trajectories = torch.cat([displacement, speed], dim=-1)  # (B, K, 2F)
+    truth = torch.cat([true_displacement, true_speed], dim=-1)  # (B, 2F)
+    return energy_score(trajectories, truth).mean() / (2 * steps) ** 0.5
+
+
+def parameter_spread(parameters: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """
+    Mean spread of K sampled parameter vectors: each parameter's std over the samples over its scale.
+
+    :param parameters: (B, K, P) sampled parameters (e.g. θ_IDM).
+    :param scale: (P,) each parameter's scale (e.g. the width of its range), in its unit.
+    :return: a scalar, dimensionless.
+    """
+    return (parameters.std(dim=1) / scale).mean()  # (B, P) -> ()
 
 
 class Objective(nn.Module):

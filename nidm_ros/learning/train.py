@@ -2,10 +2,12 @@
 Train NIDM or a baseline on a dataset and save its best checkpoint and loss curves.
 
 NIDM and the CVAE learn from closed-loop rollouts over the 5 s future (the ego rolled out from
-its own actions, the other vehicles teacher-forced from the data): L_a + L_x + β·KL with a
-linear KL warm-up. MLP, LSTM and Latent-MLP learn one-step action likelihoods. Validation runs
-after every epoch; the checkpoint with the lowest validation loss is kept. Next to the
-checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv (per step) and <name>_loss.png.
+its own actions, the other vehicles teacher-forced from the data): by default the fair CRPS of
+K = 8 prior rollouts per window + β·KL − a small θ_IDM spread bonus, with a linear KL warm-up
+(`RolloutLossConfig`; the paper's single-sample Huber losses L_a + L_x with --huber-rollout true).
+MLP, LSTM and Latent-MLP learn one-step action likelihoods. Validation runs after every epoch
+(on the validation episodes not held out for calibration); the checkpoint with the lowest
+validation loss is kept. Next to the checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv (per step) and <name>_loss.png.
 
 Runs on more processes with torchrun (gloo; one node, loopback only by default):
   GLOO_SOCKET_IFNAME=lo torchrun --nproc-per-node 2 --master-addr 127.0.0.1 --master-port 29500 \
@@ -37,12 +39,12 @@ import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 
-from nidm_ros.configuration import ConfigError, Validated, with_overrides
+from nidm_ros.configuration import ConfigError, Validated, from_mapping, with_overrides
 from nidm_ros.data.dataset import Dataset, DatasetError
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.checkpoint import save_checkpoint, update_metrics
 from nidm_ros.learning.nidm import LatentRolloutPolicy
-from nidm_ros.learning.objective import LossContext, Objective
+from nidm_ros.learning.objective import LossContext, Objective, RolloutLossConfig
 from nidm_ros.learning.registry import LEARNED_MODELS, build_policy, default_config
 
 DEFAULT_DATASET = Path('data/dataset.npz')
@@ -76,6 +78,13 @@ class TrainConfig(Validated):
     """Validation windows also rolled out with Z from the prior (the test-time behaviour); 0 disables."""
     max_steps: int = 0
     """Stop after this many optimiser steps in all (0: no limit); for tests and benchmarks."""
+    val_windows: int = 0
+    """Validate on the first this many of the (shuffled) validation windows only (0: all); for short experiments."""
+    calibration_holdout: float = 0.25
+    """Share of the validation episodes held out of the validation loss, for choosing the recipe on
+    calibration (`nidm_ros.learning.diagnose`); the rest choose the epoch."""
+    rollout_loss: RolloutLossConfig = RolloutLossConfig()
+    """The terms of NIDM's and the CVAE's rollout loss (its fields are flags of their own)."""
 
     def validate(self) -> 'TrainConfig':
         if self.epochs < 1 or self.batch_size < 1 or self.val_batch_size < 1:
@@ -84,7 +93,18 @@ class TrainConfig(Validated):
             raise ConfigError('train: need learning_rate > 0 and 0 < final_lr_fraction <= 1')
         if self.threads < 1 or self.kl_warmup_steps < 0 or self.max_steps < 0 or self.prior_val_windows < 0:
             raise ConfigError('train: threads must be >= 1; kl_warmup_steps, max_steps, prior_val_windows >= 0')
+        if self.val_windows < 0:
+            raise ConfigError('train: val_windows must be >= 0')
+        if not 0.0 <= self.calibration_holdout < 1.0:
+            raise ConfigError('train: calibration_holdout must be in [0, 1)')
+        if not isinstance(self.rollout_loss, RolloutLossConfig):
+            raise ConfigError('train: rollout_loss must be a RolloutLossConfig')
         return self
+
+    @staticmethod
+    def of_mapping(data: dict[str, Any]) -> 'TrainConfig':
+        """A configuration from plain data (a checkpoint's train_config); missing fields take their defaults."""
+        return from_mapping(TrainConfig, data)
 
 
 @dataclass
@@ -172,7 +192,11 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     sim = dataset.sim_config
     model_config = model_config if model_config is not None else default_config(model_name, sim)
     out = Path(out)
-    if len(data.train_index) < world or len(data.val_index) == 0:
+    val_index = data.validation_split(config.calibration_holdout, config.seed)[0]
+    if config.val_windows:
+        shuffled = torch.randperm(len(val_index), generator=torch.Generator().manual_seed(config.seed))
+        val_index = val_index[shuffled[:config.val_windows]]
+    if len(data.train_index) < world or len(val_index) == 0:
         raise DatasetError('dataset: need training and validation windows (use more episodes)')
 
     torch.manual_seed(config.seed)
@@ -181,21 +205,22 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     model = DistributedDataParallel(objective) if world > 1 else objective
     torch.manual_seed(config.seed + 1 + rank)  # latent draws differ between processes
     optimiser = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
-    context = LossContext.create(dataset.scaler, sim.road.ramp_end, sim.road.dt, huber_delta=config.huber_delta)
+    context = LossContext.of_data(data, huber_delta=config.huber_delta, rollout_loss=config.rollout_loss)
     local_batch = max(1, config.batch_size // world)
     n_train = len(data.train_index)
     steps_per_epoch = max(1, n_train // (local_batch * world)) if world > 1 else math.ceil(n_train / local_batch)
     total_steps = steps_per_epoch * config.epochs
     if config.max_steps:
         total_steps = min(total_steps, config.max_steps)
-    prior_index = data.val_index[:config.prior_val_windows]
+    prior_index = val_index[:config.prior_val_windows]
 
     stem = out.with_suffix('')
     paths = {'epochs': Path(f'{stem}_loss.csv'), 'steps': Path(f'{stem}_steps.csv'), 'plot': Path(f'{stem}_loss.png')}
     dataset_meta = {'path': str(dataset_path) if dataset_path else None,
                     'sha256': _sha256(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
                     'config': dataclasses.asdict(dataset.config), 'meta': dataset.meta,
-                    'train_windows': int(n_train), 'val_windows': int(len(data.val_index))}
+                    'train_windows': int(n_train), 'val_windows': int(len(val_index)),
+                    'calibration_windows': int(len(data.val_index) - len(val_index))}
     bar = None
     if progress and rank == 0:
         from tqdm import tqdm
@@ -244,9 +269,10 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         context.kl_scale = 1.0
         with torch.random.fork_rng():
             torch.manual_seed(config.seed + 7919 + rank)
-            val = evaluate(objective, data, data.val_index, context, config.val_batch_size, rank, world)
+            val = evaluate(objective, data, val_index, context, config.val_batch_size, rank, world)
             prior = {}
-            if len(prior_index) and isinstance(policy, LatentRolloutPolicy):
+            # with Huber terms, the prior's rollouts beside the posterior's; the score's are the prior's already
+            if len(prior_index) and isinstance(policy, LatentRolloutPolicy) and config.rollout_loss.huber_rollout:
                 context.from_prior = True
                 prior = evaluate(objective, data, prior_index, context, config.val_batch_size, rank, world)
                 context.from_prior = False
@@ -361,25 +387,53 @@ def _plot(path: Path, model_name: str, step_rows: list[dict[str, float]], epoch_
 # ----------------------------------------------------------------------------------------------
 # command line
 
+def _flag_type(default: Any) -> Any:
+    """The argparse type of a field: booleans parse true/false, the rest their default's type."""
+    if isinstance(default, bool):
+        return _boolean
+    return type(default)
+
+
+def _boolean(text: str) -> bool:
+    if text.lower() in ('true', '1', 'yes'):
+        return True
+    if text.lower() in ('false', '0', 'no'):
+        return False
+    raise argparse.ArgumentTypeError(f'expected true or false, got {text!r}')
+
+
+def _flag_fields() -> list[tuple[str, Any]]:
+    """(field name, default) of every flag: TrainConfig's fields, and the rollout loss's fields by their own names."""
+    defaults = TrainConfig()
+    top = [(f.name, getattr(defaults, f.name)) for f in dataclasses.fields(TrainConfig) if f.name != 'rollout_loss']
+    nested = [(f.name, getattr(defaults.rollout_loss, f.name)) for f in dataclasses.fields(RolloutLossConfig)]
+    return top + nested
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--model', required=True, choices=sorted(LEARNED_MODELS), help='which model to train')
     parser.add_argument('--dataset', type=Path, default=DEFAULT_DATASET, help=f'dataset file (default {DEFAULT_DATASET})')
     parser.add_argument('--out', type=Path, default=None, help='checkpoint file (default models/<model>.pt)')
-    defaults = TrainConfig()
-    for f in dataclasses.fields(TrainConfig):
-        value = getattr(defaults, f.name)
-        parser.add_argument('--' + f.name.replace('_', '-'), type=type(value), default=value,
-                            help=f'(default {value})')
+    for name, value in _flag_fields():
+        parser.add_argument('--' + name.replace('_', '-'), type=_flag_type(value), default=value,
+                            help=f'(default {str(value).lower() if isinstance(value, bool) else value})')
     parser.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                         help='override a model configuration field, e.g. --set latent_dim=3 (repeatable)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+
+def config_of_arguments(args: argparse.Namespace) -> TrainConfig:
+    """The TrainConfig that parsed flags name (ConfigError for values it refuses)."""
+    top = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if f.name != 'rollout_loss'}
+    rollout_loss = RolloutLossConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(RolloutLossConfig)})
+    return TrainConfig(**top, rollout_loss=rollout_loss)
 
 
 def run(args: argparse.Namespace) -> int:
     from nidm_ros.cli import CommandError
 
     try:
-        config = TrainConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)})
+        config = config_of_arguments(args)
     except ConfigError as error:
         raise CommandError(str(error)) from None
     dataset = Dataset.load(args.dataset)

@@ -7,7 +7,7 @@ import torch
 
 from nidm_ros.data.dataset import DatasetConfig, build_dataset
 from nidm_ros.learning.batches import WindowData
-from nidm_ros.learning.objective import LossContext
+from nidm_ros.learning.objective import HUBER_ONLY, LossContext
 from nidm_ros.learning.registry import LEARNED_MODELS, build_policy, default_config
 
 TINY = {
@@ -40,9 +40,15 @@ def short_data(short_dataset):
 
 
 @pytest.fixture(scope='session')
-def short_context(short_dataset):
-    return LossContext.create(short_dataset.scaler, short_dataset.sim_config.road.ramp_end,
-                              short_dataset.sim_config.road.dt)
+def short_context(short_data):
+    """The earlier recipe's loss: one rollout per window, Huber losses and KL."""
+    return LossContext.of_data(short_data, rollout_loss=HUBER_ONLY)
+
+
+@pytest.fixture(scope='session')
+def short_score_context(short_data):
+    """The default loss: the fair CRPS of K prior rollouts, KL and the θ spread bonus."""
+    return LossContext.of_data(short_data)
 
 
 @pytest.fixture(scope='session')
@@ -56,8 +62,8 @@ def data(dataset):
 
 
 @pytest.fixture(scope='session')
-def context(dataset):
-    return LossContext.create(dataset.scaler, dataset.sim_config.road.ramp_end, dataset.sim_config.road.dt)
+def context(data):
+    return LossContext.of_data(data, rollout_loss=HUBER_ONLY)
 
 
 def tiny_config(name, dataset):

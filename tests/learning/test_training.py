@@ -10,7 +10,7 @@ import torch
 
 from nidm_ros.cli import main
 from nidm_ros.learning.checkpoint import load_checkpoint
-from nidm_ros.learning.objective import Objective
+from nidm_ros.learning.objective import HUBER_ONLY, Objective
 from nidm_ros.learning.registry import build_policy
 from nidm_ros.learning.train import TrainConfig, train
 from tests.learning.conftest import TINY, tiny_config, tiny_policy
@@ -38,13 +38,15 @@ def fit(policy, data, context, batch_size: int, steps: int = 200, kl_warmup_step
 
 
 @pytest.mark.parametrize('model_name', ['nidm', 'cvae'])
-def test_a_few_hundred_rollout_steps_cut_the_loss_by_a_clear_factor(model_name, short_dataset, short_data,
-                                                                     short_context):
-    dataset, data, context = short_dataset, short_data, short_context
+@pytest.mark.parametrize('recipe', ['huber', 'score'])
+def test_a_few_hundred_rollout_steps_cut_the_loss_by_a_clear_factor(model_name, recipe, short_dataset, short_data,
+                                                                     short_context, short_score_context):
+    dataset, data = short_dataset, short_data
+    context = short_context if recipe == 'huber' else short_score_context
     policy = tiny_policy(model_name, dataset, seed=1)
     fixed = data.train_index[:256]
     before = loss_on(policy, data, context, fixed)
-    fit(policy, data, context, batch_size=64, kl_warmup_steps=50)
+    fit(policy, data, context, batch_size=64 if recipe == 'huber' else 16, kl_warmup_steps=50)
     after = loss_on(policy, data, context, fixed)
     assert after < before / 3, (before, after)
 
@@ -68,13 +70,24 @@ def test_training_writes_best_checkpoint_and_loss_curves(dataset, data, tmp_path
     assert out.is_file() and result.best_epoch in (1, 2)
     rows = list(csv.DictReader(open(tmp_path / 'nidm_loss.csv')))
     assert [int(r['epoch']) for r in rows] == [1, 2]
-    assert {'train_loss', 'val_loss', 'val_accel', 'val_displacement', 'val_kl', 'val_prior_loss'} <= set(rows[0])
+    assert {'train_loss', 'val_loss', 'val_score', 'val_theta_spread', 'val_kl'} <= set(rows[0])
+    assert 'val_prior_loss' not in rows[0]  # the score's rollouts are the prior's already
     assert min(float(r['val_loss']) for r in rows) == pytest.approx(result.best_val_loss, rel=1e-5)
     steps = list(csv.DictReader(open(tmp_path / 'nidm_steps.csv')))
     assert len(steps) == result.steps and (tmp_path / 'nidm_loss.png').stat().st_size > 1000
     _, info = load_checkpoint(out)
     assert info.metrics['best_val_loss'] == pytest.approx(result.best_val_loss)
     assert info.metrics['epochs_run'] == 2 and info.dataset['seed'] == dataset.config.seed
+
+
+def test_training_with_the_huber_recipe_also_validates_prior_rollouts(dataset, data, tmp_path):
+    out = tmp_path / 'cvae.pt'
+    train('cvae', data, out, TrainConfig(epochs=1, batch_size=256, max_steps=2, rollout_loss=HUBER_ONLY),
+          tiny_config('cvae', dataset), progress=False)
+    rows = list(csv.DictReader(open(tmp_path / 'cvae_loss.csv')))
+    assert {'val_accel', 'val_displacement', 'val_prior_loss'} <= set(rows[0]) and 'val_score' not in rows[0]
+    _, info = load_checkpoint(out)
+    assert info.train_config['rollout_loss']['score'] == 'none'
 
 
 def test_training_twice_with_one_seed_gives_identical_weights(dataset, data, tmp_path):

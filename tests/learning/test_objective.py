@@ -1,0 +1,107 @@
+"""The rollout loss's configuration, its sampled score and its θ spread bonus, and the train flags that set them."""
+
+import dataclasses
+
+import pytest
+import torch
+
+from nidm_ros.cli import main
+from nidm_ros.configuration import ConfigError
+from nidm_ros.learning.checkpoint import load_checkpoint
+from nidm_ros.learning.objective import HUBER_ONLY, RolloutLossConfig, parameter_spread
+from nidm_ros.learning.registry import build_policy
+from nidm_ros.learning.train import TrainConfig
+from tests.learning.conftest import tiny_config
+
+
+def test_the_default_recipe_is_the_crps_of_eight_prior_rollouts_without_huber_terms():
+    config = TrainConfig().rollout_loss
+    assert (config.prior_samples, config.score, config.huber_rollout, config.theta_spread_weight) == (8, 'crps', False,
+                                                                                                      0.01)
+
+
+@pytest.mark.parametrize('fields, words', [
+    (dict(score='brier'), 'score must be one of'),
+    (dict(prior_samples=1), 'prior_samples >= 2'),
+    (dict(score_weight=-1.0), '>= 0'),
+    (dict(score='none', huber_rollout=False), 'nothing is fitted'),
+])
+def test_a_rollout_loss_that_cannot_train_is_refused(fields, words):
+    with pytest.raises(ConfigError, match=words):
+        RolloutLossConfig(**fields)
+
+
+def test_a_training_configuration_without_the_rollout_loss_takes_its_defaults():
+    # checkpoints written before the rollout loss was configurable hold no such field
+    old = {k: v for k, v in dataclasses.asdict(TrainConfig(epochs=3)).items() if k not in ('rollout_loss',
+                                                                                          'calibration_holdout')}
+    assert TrainConfig.of_mapping(old) == TrainConfig(epochs=3)
+    assert TrainConfig.of_mapping({'rollout_loss': {'score': 'energy'}}).rollout_loss.score == 'energy'
+
+
+@pytest.mark.parametrize('model_name', ['nidm', 'cvae'])
+def test_the_score_trains_the_prior_and_only_the_kl_reaches_the_posterior(model_name, short_dataset, short_data,
+                                                                          short_score_context):
+    config = dataclasses.replace(tiny_config(model_name, short_dataset), kl_weight=0.0)
+    torch.manual_seed(0)
+    policy = build_policy(model_name, config, short_dataset.scaler).train()
+    terms = policy.loss(short_data.batch(short_data.train_index[:16]), short_score_context)
+    assert 'accel' not in terms and terms['score'] > 0 and ('theta_spread' in terms) == (model_name == 'nidm')
+    terms['loss'].backward()
+    prior_grad = sum(p.grad.abs().sum() for p in policy.encoder.prior.parameters() if p.grad is not None)
+    posterior_grad = sum(p.grad.abs().sum() for p in policy.encoder.posterior.parameters() if p.grad is not None)
+    assert prior_grad > 0 and posterior_grad == 0
+
+
+def test_the_theta_spread_bonus_lowers_the_loss_by_its_weight_times_the_spread(short_dataset, short_data,
+                                                                             short_score_context):
+    policy = build_policy('nidm', tiny_config('nidm', short_dataset), short_dataset.scaler).eval()
+    batch = short_data.batch(short_data.train_index[:16])
+    losses = {}
+    for weight in (0.0, 0.5):
+        context = dataclasses.replace(short_score_context, rollout_loss=RolloutLossConfig(theta_spread_weight=weight))
+        torch.manual_seed(4)
+        with torch.no_grad():
+            losses[weight] = policy.loss(batch, context)
+    spread = losses[0.5]['theta_spread']
+    assert 0 < spread < 0.5  # a std over the samples, as a share of the parameter's range
+    assert float(losses[0.0]['loss'] - losses[0.5]['loss']) == pytest.approx(0.5 * float(spread), rel=1e-4)
+
+
+def test_parameter_spread_is_the_std_over_samples_in_units_of_the_scale():
+    samples = torch.tensor([[[1.0, 10.0], [3.0, 10.0]]])  # (B=1, K=2, P=2): std 1.414 and 0
+    assert float(parameter_spread(samples, torch.tensor([2.0, 5.0]))) == pytest.approx(2 ** 0.5 / 2 / 2)
+
+
+def test_the_energy_score_recipe_with_huber_terms_has_every_term(short_dataset, short_data, short_score_context):
+    policy = build_policy('nidm', tiny_config('nidm', short_dataset), short_dataset.scaler).train()
+    context = dataclasses.replace(short_score_context, rollout_loss=RolloutLossConfig(score='energy',
+                                                                                      huber_rollout=True,
+                                                                                      prior_samples=3))
+    terms = policy.loss(short_data.batch(short_data.train_index[:8]), context)
+    assert {'loss', 'accel', 'displacement', 'score', 'theta_spread', 'kl'} == set(terms)
+    assert torch.isfinite(terms['loss'])
+    huber = policy.loss(short_data.batch(short_data.train_index[:8]),
+                        dataclasses.replace(short_score_context, rollout_loss=HUBER_ONLY))
+    assert set(huber) == {'loss', 'accel', 'displacement', 'kl'}
+
+
+def test_train_flags_set_the_rollout_loss_and_refuse_bad_values(dataset_path, dataset, tmp_path, capsys):
+    out = tmp_path / 'nidm.pt'
+    tiny = [f'--set={k}={v}' for k, v in {'history_hidden': 8, 'future_hidden': 4, 'belief_hidden': 8,
+                                          'projection_hidden': 8, 'attention_hidden': 8}.items()]
+    code = main(['train', '--model', 'nidm', '--dataset', str(dataset_path), '--out', str(out), '--epochs', '1',
+                 '--max-steps', '1', '--batch-size', '16', '--prior-samples', '3', '--score', 'energy',
+                 '--huber-rollout', 'true', '--no-progress', *tiny])
+    assert code == 0
+    _, info = load_checkpoint(out)
+    assert info.train_config['rollout_loss'] == dict(dataclasses.asdict(RolloutLossConfig()), prior_samples=3,
+                                                     score='energy', huber_rollout=True)
+    command = ['train', '--model', 'nidm', '--dataset', str(dataset_path), '--out', str(tmp_path / 'x.pt')]
+    for flags in (['--prior-samples', '1'], ['--score', 'brier']):
+        capsys.readouterr()
+        assert main(command + flags) == 2 and 'rollout loss' in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:  # argparse's own exit for a flag it cannot parse
+        main(command + ['--huber-rollout', 'maybe'])
+    assert refused.value.code == 2 and 'expected true or false' in capsys.readouterr().err
+    assert not (tmp_path / 'x.pt').exists()
