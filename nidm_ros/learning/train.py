@@ -7,7 +7,8 @@ K = 8 prior rollouts per window + β·KL − a small θ_IDM spread bonus, with a
 (`RolloutLossConfig`; the paper's single-sample Huber losses L_a + L_x with --huber-rollout true).
 MLP, LSTM and Latent-MLP learn one-step action likelihoods. Validation runs after every epoch
 (on the validation episodes not held out for calibration); the checkpoint with the lowest
-validation loss is kept. Next to the checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv (per step) and <name>_loss.png.
+validation loss is kept. Next to the checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv
+(per step) and <name>_loss.png.
 
 Runs on more processes with torchrun (gloo; one node, loopback only by default):
   GLOO_SOCKET_IFNAME=lo torchrun --nproc-per-node 2 --master-addr 127.0.0.1 --master-port 29500 \
@@ -192,7 +193,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     sim = dataset.sim_config
     model_config = model_config if model_config is not None else default_config(model_name, sim)
     out = Path(out)
-    val_index = data.validation_split(config.calibration_holdout, config.seed)[0]
+    val_index, calibration_index = data.validation_split(config.calibration_holdout, config.seed)
     if config.val_windows:
         shuffled = torch.randperm(len(val_index), generator=torch.Generator().manual_seed(config.seed))
         val_index = val_index[shuffled[:config.val_windows]]
@@ -220,7 +221,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
                     'sha256': _sha256(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
                     'config': dataclasses.asdict(dataset.config), 'meta': dataset.meta,
                     'train_windows': int(n_train), 'val_windows': int(len(val_index)),
-                    'calibration_windows': int(len(data.val_index) - len(val_index))}
+                    'calibration_windows': int(len(calibration_index))}
     bar = None
     if progress and rank == 0:
         from tqdm import tqdm

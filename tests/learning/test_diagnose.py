@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from nidm_ros.learning.batches import WindowData
+from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.diagnose import main, sample_calibration
 from nidm_ros.learning.train import TrainConfig, train
 from tests.learning.conftest import tiny_config
@@ -51,8 +52,10 @@ def test_the_calibration_split_holds_whole_validation_episodes_out(data):
 def test_the_diagnose_command_reports_calibration_on_the_held_out_windows(dataset, dataset_path, tmp_path, capsys):
     data = WindowData(dataset)
     out = tmp_path / 'nidm.pt'
-    train('nidm', data, out, TrainConfig(epochs=1, max_steps=1, batch_size=16, calibration_holdout=0.5),
+    train('nidm', data, out, TrainConfig(epochs=1, max_steps=1, batch_size=16, calibration_holdout=0.5, val_windows=64),
           tiny_config('nidm', dataset), progress=False)
+    _, info = load_checkpoint(out)
+    assert info.dataset['calibration_windows'] == len(data.validation_split(0.5, 2021)[1]) > 0
     figures = tmp_path / 'diagnosis.json'
     assert main([str(out), '--dataset', str(dataset_path), '--windows', '50', '--samples', '4',
                  '--json', str(figures)]) == 0
