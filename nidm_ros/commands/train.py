@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+from typing import Any
 from pathlib import Path
 
 import torch.distributed as dist
@@ -30,30 +31,59 @@ from nidm_ros.cli import CommandError
 from nidm_ros.configuration import ConfigError, with_overrides
 from nidm_ros.data.dataset import Dataset
 from nidm_ros.learning.batches import WindowData
+from nidm_ros.learning.objective import RolloutLossConfig
 from nidm_ros.learning.registry import LEARNED_MODELS, default_config
 from nidm_ros.learning.train import TrainConfig, TrainingError, train
 
 DEFAULT_DATASET = Path('data/dataset.npz')
 
 
+def _flag_type(default: Any) -> Any:
+    """The argparse type of a field: booleans parse true/false, the rest their default's type."""
+    if isinstance(default, bool):
+        return _boolean
+    return type(default)
+
+
+def _boolean(text: str) -> bool:
+    if text.lower() in ('true', '1', 'yes'):
+        return True
+    if text.lower() in ('false', '0', 'no'):
+        return False
+    raise argparse.ArgumentTypeError(f'expected true or false, got {text!r}')
+
+
+def _flag_fields() -> list[tuple[str, Any]]:
+    """(field name, default) of every flag: TrainConfig's fields, and the rollout loss's fields by their own names."""
+    defaults = TrainConfig()
+    top = [(f.name, getattr(defaults, f.name)) for f in dataclasses.fields(TrainConfig) if f.name != 'rollout_loss']
+    nested = [(f.name, getattr(defaults.rollout_loss, f.name)) for f in dataclasses.fields(RolloutLossConfig)]
+    return top + nested
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--model', required=True, choices=sorted(LEARNED_MODELS), help='which model to train')
-    parser.add_argument('--dataset', type=Path, default=DEFAULT_DATASET,
+    parser.add_argument('--dataset', type=Path, default=DEFAULT_DATASET, 
                         help=f'dataset file (default {DEFAULT_DATASET})')
     parser.add_argument('--out', type=Path, default=None, help='checkpoint file (default models/<model>.pt)')
-    defaults = TrainConfig()
-    for f in dataclasses.fields(TrainConfig):
-        value = getattr(defaults, f.name)
-        parser.add_argument('--' + f.name.replace('_', '-'), type=type(value), default=value,
-                            help=f'(default {value})')
+    for name, value in _flag_fields():
+        parser.add_argument('--' + name.replace('_', '-'), type=_flag_type(value), default=value,
+                            help=f'(default {str(value).lower() if isinstance(value, bool) else value})')
     parser.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                         help='override a model configuration field, e.g. --set latent_dim=3 (repeatable)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
+def config_of_arguments(args: argparse.Namespace) -> TrainConfig:
+    """The TrainConfig that parsed flags name (ConfigError for values it refuses)."""
+    top = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if f.name != 'rollout_loss'}
+    rollout_loss = RolloutLossConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(RolloutLossConfig)})
+    return TrainConfig(**top, rollout_loss=rollout_loss)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
-        config = TrainConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)})
+        config = config_of_arguments(args)
     except ConfigError as error:
         raise CommandError(str(error)) from None
     dataset = Dataset.load(args.dataset)
