@@ -192,12 +192,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     sim = dataset.sim_config
     model_config = model_config if model_config is not None else default_config(model_name, sim)
     out = Path(out)
-    val_index, calibration_index = data.validation_split(config.calibration_holdout, config.seed)
-    if config.val_windows:
-        shuffled = torch.randperm(len(val_index), generator=torch.Generator().manual_seed(config.seed))
-        val_index = val_index[shuffled[:config.val_windows]]
-    if len(data.train_index) < world or len(val_index) == 0:
-        raise DatasetError('dataset: need training and validation windows (use more episodes)')
+    val_index, calibration_index = _validation_windows(data, config, world)
 
     torch.manual_seed(config.seed)
     policy = build_policy(model_name, model_config, dataset.scaler)
@@ -206,26 +201,13 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     torch.manual_seed(config.seed + 1 + rank)  # latent draws differ between processes
     optimiser = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
     context = LossContext.of_data(data, huber_delta=config.huber_delta, rollout_loss=config.rollout_loss)
-    local_batch = max(1, config.batch_size // world)
     n_train = len(data.train_index)
-    steps_per_epoch = max(1, n_train // (local_batch * world)) if world > 1 else math.ceil(n_train / local_batch)
-    total_steps = steps_per_epoch * config.epochs
-    if config.max_steps:
-        total_steps = min(total_steps, config.max_steps)
+    local_batch, steps_per_epoch, total_steps = _schedule(config, n_train, world)
     prior_index = val_index[:config.prior_val_windows]
 
-    stem = out.with_suffix('')
-    paths = {'epochs': Path(f'{stem}_loss.csv'), 'steps': Path(f'{stem}_steps.csv'), 'plot': Path(f'{stem}_loss.png')}
-    dataset_meta = {'path': str(dataset_path) if dataset_path else None,
-                    'sha256': _sha256(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
-                    'config': dataclasses.asdict(dataset.config), 'meta': dataset.meta,
-                    'train_windows': int(n_train), 'val_windows': int(len(val_index)),
-                    'calibration_windows': int(len(calibration_index))}
-    bar = None
-    if progress and rank == 0:
-        from tqdm import tqdm
-        bar = tqdm(total=total_steps, desc=f'train {model_name}', unit='step', dynamic_ncols=True,
-                   mininterval=0.5 if sys.stderr.isatty() else 30.0)
+    paths = _curve_paths(out)
+    dataset_meta = _dataset_record(data, dataset_path, val_index, calibration_index)
+    bar = _progress_bar(model_name, total_steps) if progress and rank == 0 else None
     step_rows: list[dict[str, float]] = []
     epoch_rows: list[dict[str, float]] = []
     best, best_epoch, step = math.inf, 0, 0
@@ -235,47 +217,9 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         objective.train()
         order = torch.randperm(n_train, generator=torch.Generator().manual_seed(config.seed * 1000 + epoch))
         order = order[rank::world]
-        sums: dict[str, float] = {}
-        seen = 0
-        for i in range(steps_per_epoch):
-            if config.max_steps and step >= config.max_steps:
-                break
-            chunk = data.train_index[order[i * local_batch:(i + 1) * local_batch]]
-            if len(chunk) == 0:
-                break
-            context.kl_scale = min(1.0, (step + 1) / config.kl_warmup_steps) if config.kl_warmup_steps else 1.0
-            for group in optimiser.param_groups:
-                group['lr'] = _learning_rate(config, step, total_steps)
-            terms = model(data.batch(chunk), context)
-            optimiser.zero_grad(set_to_none=True)
-            terms['loss'].backward()
-            if config.grad_clip:
-                torch.nn.utils.clip_grad_norm_(policy.parameters(), config.grad_clip)
-            optimiser.step()
-            step += 1
-            values = {k: float(v.detach()) for k, v in terms.items()}
-            for key, value in values.items():
-                sums[key] = sums.get(key, 0.0) + value * len(chunk)
-            seen += len(chunk)
-            step_rows.append({'step': step, 'epoch': epoch, 'lr': optimiser.param_groups[0]['lr'], **values})
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(epoch=epoch, loss=f'{values["loss"]:.4f}', refresh=False)
-        totals = _reduce_sums(dict(sums, windows=float(seen)), world)
-        windows = max(totals.pop('windows'), 1.0)
-        train_metrics = {k: v / windows for k, v in totals.items()}
-        # validation: full β, with its own seeded latent draws so that it does not disturb training
-        objective.eval()
-        context.kl_scale = 1.0
-        with torch.random.fork_rng():
-            torch.manual_seed(config.seed + 7919 + rank)
-            val = evaluate(objective, data, val_index, context, config.val_batch_size, rank, world)
-            prior = {}
-            # with Huber terms, the prior's rollouts beside the posterior's; the score's are the prior's already
-            if len(prior_index) and isinstance(policy, LatentRolloutPolicy) and config.rollout_loss.huber_rollout:
-                context.from_prior = True
-                prior = evaluate(objective, data, prior_index, context, config.val_batch_size, rank, world)
-                context.from_prior = False
+        train_metrics, step = _train_epoch(_Step(model, policy, optimiser, context, config, total_steps), data,
+                                           order, local_batch, steps_per_epoch, step, epoch, bar, step_rows, world)
+        val, prior = _validate(objective, data, val_index, prior_index, context, config, rank, world)
         row = {'epoch': epoch, 'step': step, 'seconds': round(time.perf_counter() - epoch_started, 2),
                **{f'train_{k}': v for k, v in train_metrics.items()}, **{f'val_{k}': v for k, v in val.items()},
                **{f'val_prior_{k}': v for k, v in prior.items() if k != 'kl'}}
@@ -284,10 +228,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         if improved:
             best, best_epoch = val['loss'], epoch
         if rank == 0:
-            message = (f'epoch {epoch}/{config.epochs}: train {train_metrics.get("loss", math.nan):.4f}  '
-                       f'val {val["loss"]:.4f}' + (f'  val(prior) {prior["loss"]:.4f}' if prior else '')
-                       + f'  {row["seconds"]:.0f} s' + ('  * best' if improved else ''))
-            (bar.write if bar is not None else print)(message)
+            (bar.write if bar is not None else print)(_epoch_message(config, row, train_metrics, val, prior, improved))
             if improved:
                 metrics = {'best_val_loss': best, 'best_epoch': best_epoch, 'epoch': row,
                            'train_seconds': round(time.perf_counter() - started, 1), 'steps': step,
@@ -302,9 +243,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     if bar is not None:
         bar.close()
     if not best_epoch:  # NaN or inf at every epoch: nothing was worth keeping, and nothing was written
-        raise TrainingError(f'{model_name}: no epoch gave a finite validation loss (last: '
-                            f'{epoch_rows[-1]["val_loss"] if epoch_rows else math.nan}); '
-                            f'no checkpoint written to {out}')
+        raise _nothing_trained(model_name, epoch_rows, out)
     if rank == 0:
         _plot(paths['plot'], model_name, step_rows, epoch_rows)
         _record_final(out, epoch_rows, seconds)
@@ -312,6 +251,130 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         dist.barrier()
     return TrainResult(checkpoint=out, best_val_loss=best, best_epoch=best_epoch, epochs=epoch_rows,
                        seconds=seconds, steps=step)
+
+
+@dataclass
+class _Step:
+    """What one optimiser step needs: the (maybe distributed) model, its policy, optimiser and loss context."""
+
+    model: Any
+    policy: Any
+    optimiser: torch.optim.Optimizer
+    context: LossContext
+    config: TrainConfig
+    total_steps: int
+
+
+def _train_epoch(run: _Step, data: WindowData, order: torch.Tensor, local_batch: int, steps_per_epoch: int,
+                 step: int, epoch: int, bar: Any, step_rows: list[dict[str, float]],
+                 world: int) -> tuple[dict[str, float], int]:
+    """One epoch of optimiser steps; returns the window-weighted mean of each loss term and the step count."""
+    config, context, optimiser = run.config, run.context, run.optimiser
+    sums: dict[str, float] = {}
+    seen = 0
+    for i in range(steps_per_epoch):
+        if config.max_steps and step >= config.max_steps:
+            break
+        chunk = data.train_index[order[i * local_batch:(i + 1) * local_batch]]
+        if len(chunk) == 0:
+            break
+        context.kl_scale = min(1.0, (step + 1) / config.kl_warmup_steps) if config.kl_warmup_steps else 1.0
+        for group in optimiser.param_groups:
+            group['lr'] = _learning_rate(config, step, run.total_steps)
+        terms = run.model(data.batch(chunk), context)
+        optimiser.zero_grad(set_to_none=True)
+        terms['loss'].backward()
+        if config.grad_clip:
+            torch.nn.utils.clip_grad_norm_(run.policy.parameters(), config.grad_clip)
+        optimiser.step()
+        step += 1
+        values = {k: float(v.detach()) for k, v in terms.items()}
+        for key, value in values.items():
+            sums[key] = sums.get(key, 0.0) + value * len(chunk)
+        seen += len(chunk)
+        step_rows.append({'step': step, 'epoch': epoch, 'lr': optimiser.param_groups[0]['lr'], **values})
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(epoch=epoch, loss=f'{values["loss"]:.4f}', refresh=False)
+    totals = _reduce_sums(dict(sums, windows=float(seen)), world)
+    windows = max(totals.pop('windows'), 1.0)
+    return {k: v / windows for k, v in totals.items()}, step
+
+
+def _validate(objective: Objective, data: WindowData, val_index: torch.Tensor, prior_index: torch.Tensor,
+              context: LossContext, config: TrainConfig, rank: int,
+              world: int) -> tuple[dict[str, float], dict[str, float]]:
+    """Validation losses (full β, with their own seeded latent draws, so training is not disturbed)."""
+    objective.eval()
+    context.kl_scale = 1.0
+    with torch.random.fork_rng():
+        torch.manual_seed(config.seed + 7919 + rank)
+        val = evaluate(objective, data, val_index, context, config.val_batch_size, rank, world)
+        prior: dict[str, float] = {}
+        # with Huber terms, the prior's rollouts beside the posterior's; the score's are the prior's already
+        if len(prior_index) and isinstance(objective.policy, LatentRolloutPolicy) and config.rollout_loss.huber_rollout:
+            context.from_prior = True
+            prior = evaluate(objective, data, prior_index, context, config.val_batch_size, rank, world)
+            context.from_prior = False
+    return val, prior
+
+
+def _dataset_record(data: WindowData, dataset_path: str | Path | None, val_index: torch.Tensor,
+                    calibration_index: torch.Tensor) -> dict[str, Any]:
+    """What the checkpoint records of its training data."""
+    dataset = data.dataset
+    return {'path': str(dataset_path) if dataset_path else None,
+            'sha256': _sha256(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
+            'config': dataclasses.asdict(dataset.config), 'meta': dataset.meta,
+            'train_windows': int(len(data.train_index)), 'val_windows': int(len(val_index)),
+            'calibration_windows': int(len(calibration_index))}
+
+
+def _epoch_message(config: TrainConfig, row: dict[str, Any], train_metrics: dict[str, float],
+                   val: dict[str, float], prior: dict[str, float], improved: bool) -> str:
+    """The line printed after each epoch."""
+    return (f'epoch {row["epoch"]}/{config.epochs}: train {train_metrics.get("loss", math.nan):.4f}  '
+            f'val {val["loss"]:.4f}' + (f'  val(prior) {prior["loss"]:.4f}' if prior else '')
+            + f'  {row["seconds"]:.0f} s' + ('  * best' if improved else ''))
+
+
+def _validation_windows(data: WindowData, config: TrainConfig, world: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The validation windows (at most config.val_windows of them) and the calibration windows held out."""
+    val_index, calibration_index = data.validation_split(config.calibration_holdout, config.seed)
+    if config.val_windows:
+        shuffled = torch.randperm(len(val_index), generator=torch.Generator().manual_seed(config.seed))
+        val_index = val_index[shuffled[:config.val_windows]]
+    if len(data.train_index) < world or len(val_index) == 0:
+        raise DatasetError('dataset: need training and validation windows (use more episodes)')
+    return val_index, calibration_index
+
+
+def _schedule(config: TrainConfig, n_train: int, world: int) -> tuple[int, int, int]:
+    """(windows per process and step, steps per epoch, steps in all)."""
+    local_batch = max(1, config.batch_size // world)
+    steps_per_epoch = max(1, n_train // (local_batch * world)) if world > 1 else math.ceil(n_train / local_batch)
+    total_steps = steps_per_epoch * config.epochs
+    if config.max_steps:
+        total_steps = min(total_steps, config.max_steps)
+    return local_batch, steps_per_epoch, total_steps
+
+
+def _progress_bar(model_name: str, total_steps: int) -> Any:
+    from tqdm import tqdm
+    return tqdm(total=total_steps, desc=f'train {model_name}', unit='step', dynamic_ncols=True,
+                mininterval=0.5 if sys.stderr.isatty() else 30.0)
+
+
+def _curve_paths(out: Path) -> dict[str, Path]:
+    """Where the loss curves of a checkpoint go: beside it."""
+    stem = out.with_suffix('')
+    return {'epochs': Path(f'{stem}_loss.csv'), 'steps': Path(f'{stem}_steps.csv'), 'plot': Path(f'{stem}_loss.png')}
+
+
+def _nothing_trained(model_name: str, epoch_rows: list[dict[str, float]], out: Path) -> 'TrainingError':
+    last = epoch_rows[-1]['val_loss'] if epoch_rows else math.nan
+    return TrainingError(f'{model_name}: no epoch gave a finite validation loss (last: {last}); '
+                         f'no checkpoint written to {out}')
 
 
 class TrainingError(RuntimeError):
