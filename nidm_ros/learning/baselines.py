@@ -12,7 +12,7 @@ The paper's four baselines behind the same begin/act interface as NIDM.
 - CVAE: NIDM without the IDM layer and attention; a per-step decoder maps (Z, h_x, current
   features) to the acceleration, trained with NIDM's closed-loop rollout loss.
 
-The likelihood models work in standardised acceleration units and sample their action at every
+The likelihood models work in standardized acceleration units and sample their action at every
 step (`stochastic = False` makes them return the mean or the most likely mode instead).
 """
 
@@ -113,7 +113,7 @@ def gaussian_nll(mean: torch.Tensor, log_std: torch.Tensor, target: torch.Tensor
 
 
 class LikelihoodPolicy(DriverPolicy):
-    """Base of the policies with an explicit action distribution, in standardised units."""
+    """Base of the policies with an explicit action distribution, in standardized units."""
 
     stochastic = True
     """Sample actions (True) or take the mean / most likely mode (False)."""
@@ -127,11 +127,11 @@ class LikelihoodPolicy(DriverPolicy):
     def standardize(self, accel: torch.Tensor) -> torch.Tensor:
         return (accel - self.accel_mean) / self.accel_std
 
-    def to_accel(self, standardised: torch.Tensor) -> torch.Tensor:
-        return self.accel_mean + self.accel_std * standardised
+    def to_accel(self, standardized: torch.Tensor) -> torch.Tensor:
+        return self.accel_mean + self.accel_std * standardized
 
     def gaussian_action(self, head: torch.Tensor, generator: torch.Generator | None) -> Action:
-        """(N, 2) mean and log std (standardised) -> a sampled (or mean) acceleration."""
+        """(N, 2) mean and log std (standardized) -> a sampled (or mean) acceleration."""
         mean, log_std = head[:, 0], torch.clamp(head[:, 1], *LOG_STD_RANGE)
         noise = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)  # drawn even when not stochastic
         value = mean + torch.exp(log_std) * noise if self.stochastic else mean
@@ -195,7 +195,7 @@ class MLPPolicy(LikelihoodPolicy):
 
 class LSTMState(NamedTuple):
     window: torch.Tensor
-    """(N, H − 1, 13) the standardised features of the steps before the current one."""
+    """(N, H − 1, 13) the standardized features of the steps before the current one."""
     generator: torch.Generator | None
     """The source of the action noise."""
 
@@ -334,8 +334,8 @@ class CVAE(LatentRolloutPolicy):
         return CVAEState(latent=latent, decoder_context=self.decoder.context(latent, h_x))
 
     def act(self, state: CVAEState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, CVAEState]:
-        standardised = self.decoder(state.decoder_context, features)[:, 0]  # (N,)
-        return Action(accel=self.accel_mean + self.accel_std * standardised, attention=None), state
+        standardized = self.decoder(state.decoder_context, features)[:, 0]  # (N,)
+        return Action(accel=self.accel_mean + self.accel_std * standardized, attention=None), state
 
     def compiled(self, state: CVAEState, horizon: int) -> CompiledStep:
         """The decoder and its linear head: `act` as data (tested equal)."""

@@ -3,7 +3,7 @@ Training batches: dataset windows gathered into tensors.
 
 A window (track, t) predicts from step t on: its history is rows t−H+1..t, its future actions
 a^t..a^{t+F−1}, its future positions x^{t+1}..x^{t+F}. The features of every track step are
-standardised once, up front; a batch is then a handful of gathers.
+standardized once, up front; a batch is then a handful of gathers.
 """
 
 from __future__ import annotations
@@ -21,9 +21,9 @@ class Batch(NamedTuple):
     """B windows as tensors; all float32."""
 
     history: torch.Tensor
-    """(B, H, 13) standardised features of rows t−H+1..t."""
+    """(B, H, 13) standardized features of rows t−H+1..t."""
     future: torch.Tensor
-    """(B, F, 13) standardised features of rows t+1..t+F (they carry a^t..a^{t+F−1}), for the posterior."""
+    """(B, F, 13) standardized features of rows t+1..t+F (they carry a^t..a^{t+F−1}), for the posterior."""
     channels: torch.Tensor
     """(B, F, C) raw observable channels of rows t..t+F−1, the other vehicles' states to teacher-force."""
     accel: torch.Tensor
@@ -42,7 +42,7 @@ class WindowData:
     def __init__(self, dataset: Dataset, scaler: FeatureScaler | None = None):
         """
         :param dataset: the loaded dataset.
-        :param scaler: the feature standardisation (default: the dataset's own, fitted on its training split).
+        :param scaler: the feature standardization (default: the dataset's own, fitted on its training split).
         """
         if dataset.tracks.ndim != 3 or dataset.tracks.shape[2] != len(TRACK_CHANNELS):
             raise DatasetError(f'dataset tracks have shape {dataset.tracks.shape}, expected '

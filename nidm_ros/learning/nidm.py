@@ -151,8 +151,8 @@ class LatentEncoder(nn.Module):
     def forward(self, history: torch.Tensor,
                 future: torch.Tensor | None = None) -> tuple[torch.Tensor, Gaussian, Gaussian | None]:
         """
-        :param history: (B, H, 13) standardised.
-        :param future: (B, F, 13) standardised true future, or None.
+        :param history: (B, H, 13) standardized.
+        :param future: (B, F, 13) standardized true future, or None.
         :return: h_x (B, history_hidden), the prior, and the posterior (None without a future).
         """
         h_x = self.history(history)

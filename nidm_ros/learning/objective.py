@@ -84,7 +84,7 @@ class LossContext:
     """Everything a training loss needs besides the batch and the model."""
 
     features: FeatureScaler
-    """Turns the rollout's channels into standardised features."""
+    """Turns the rollout's channels into standardized features."""
     dt: float
     """Simulation step Δt [s]."""
     displacement_mean: torch.Tensor
@@ -144,7 +144,7 @@ def rollout(policy: DriverPolicy, state: Any, channels: torch.Tensor, features: 
     :param policy: the policy, already begun (`state`).
     :param state: its rollout state for N rows.
     :param channels: (N, F, C) raw observable channels of steps t..t+F−1.
-    :param features: the standardisation of the policy's inputs.
+    :param features: the standardization of the policy's inputs.
     :param dt: Δt [s].
     :return: the rollout and the final policy state.
     """
@@ -181,7 +181,7 @@ def gaussian_kl(post_mean: torch.Tensor, post_log_std: torch.Tensor, prior_mean:
 def rollout_losses(policy: DriverPolicy, result: Rollout, batch: Batch,
                    context: LossContext) -> dict[str, torch.Tensor]:
     """
-    Huber losses of a rollout against the data, on standardised targets (paper eqs. 8–9).
+    Huber losses of a rollout against the data, on standardized targets (paper eqs. 8–9).
 
     :return: {'accel': L_a, 'displacement': L_x}, each a scalar.
     """
@@ -243,5 +243,5 @@ class Objective(nn.Module):
         self.policy = policy
 
     def forward(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
-        """:return: {'loss': the total to minimise, and its named components}."""
+        """:return: {'loss': the total to minimize, and its named components}."""
         return self.policy.loss(batch, context)

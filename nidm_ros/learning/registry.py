@@ -74,7 +74,7 @@ def build_policy(name: str, config: Any, scaler: Scaler) -> DriverPolicy:
 
     :param name: a key of MODELS.
     :param config: its configuration (dataclass, or plain dict as stored in a checkpoint).
-    :param scaler: the dataset's standardisation statistics.
+    :param scaler: the dataset's standardization statistics.
     """
     policy_class, config_class = model_classes(name)
     if isinstance(config, Mapping):

@@ -48,7 +48,7 @@ class TrainConfig(Validated):
     epochs: int = 6
     """Passes over the training windows."""
     batch_size: int = 512
-    """Windows per optimiser step, over all processes together."""
+    """Windows per optimizer step, over all processes together."""
     learning_rate: float = 1e-3
     """Adam's initial learning rate."""
     final_lr_fraction: float = 0.1
@@ -68,7 +68,7 @@ class TrainConfig(Validated):
     prior_val_windows: int = 8192
     """Validation windows also rolled out with Z from the prior (the test-time behaviour); 0 disables."""
     max_steps: int = 0
-    """Stop after this many optimiser steps in all (0: no limit); for tests and benchmarks."""
+    """Stop after this many optimizer steps in all (0: no limit); for tests and benchmarks."""
     val_windows: int = 0
     """Validate on the first this many of the (shuffled) validation windows only (0: all); for short experiments."""
     calibration_holdout: float = 0.25
@@ -124,7 +124,7 @@ class TrainResult:
 # distributed helpers
 
 def _distributed() -> tuple[int, int]:
-    """(rank, world size), initialising gloo when launched by torchrun."""
+    """(rank, world size), initializing gloo when launched by torchrun."""
     world = int(os.environ.get('WORLD_SIZE', '1'))
     if world <= 1:
         return 0, 1
@@ -199,7 +199,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     objective = Objective(policy)
     model = DistributedDataParallel(objective) if world > 1 else objective
     torch.manual_seed(config.seed + 1 + rank)  # latent draws differ between processes
-    optimiser = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
     context = LossContext.of_data(data, huber_delta=config.huber_delta, rollout_loss=config.rollout_loss)
     n_train = len(data.train_index)
     local_batch, steps_per_epoch, total_steps = _schedule(config, n_train, world)
@@ -217,7 +217,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         objective.train()
         order = torch.randperm(n_train, generator=torch.Generator().manual_seed(config.seed * 1000 + epoch))
         order = order[rank::world]
-        train_metrics, step = _train_epoch(_Step(model, policy, optimiser, context, config, total_steps), data,
+        train_metrics, step = _train_epoch(_Step(model, policy, optimizer, context, config, total_steps), data,
                                            order, local_batch, steps_per_epoch, step, epoch, bar, step_rows, world)
         val, prior = _validate(objective, data, val_index, prior_index, context, config, rank, world)
         row = {'epoch': epoch, 'step': step, 'seconds': round(time.perf_counter() - epoch_started, 2),
@@ -255,11 +255,11 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
 
 @dataclass
 class _Step:
-    """What one optimiser step needs: the (maybe distributed) model, its policy, optimiser and loss context."""
+    """What one optimizer step needs: the (maybe distributed) model, its policy, optimizer and loss context."""
 
     model: Any
     policy: Any
-    optimiser: torch.optim.Optimizer
+    optimizer: torch.optim.Optimizer
     context: LossContext
     config: TrainConfig
     total_steps: int
@@ -268,8 +268,8 @@ class _Step:
 def _train_epoch(run: _Step, data: WindowData, order: torch.Tensor, local_batch: int, steps_per_epoch: int,
                  step: int, epoch: int, bar: Any, step_rows: list[dict[str, float]],
                  world: int) -> tuple[dict[str, float], int]:
-    """One epoch of optimiser steps; returns the window-weighted mean of each loss term and the step count."""
-    config, context, optimiser = run.config, run.context, run.optimiser
+    """One epoch of optimizer steps; returns the window-weighted mean of each loss term and the step count."""
+    config, context, optimizer = run.config, run.context, run.optimizer
     sums: dict[str, float] = {}
     seen = 0
     for i in range(steps_per_epoch):
@@ -279,20 +279,20 @@ def _train_epoch(run: _Step, data: WindowData, order: torch.Tensor, local_batch:
         if len(chunk) == 0:
             break
         context.kl_scale = min(1.0, (step + 1) / config.kl_warmup_steps) if config.kl_warmup_steps else 1.0
-        for group in optimiser.param_groups:
+        for group in optimizer.param_groups:
             group['lr'] = _learning_rate(config, step, run.total_steps)
         terms = run.model(data.batch(chunk), context)
-        optimiser.zero_grad(set_to_none=True)
+        optimizer.zero_grad(set_to_none=True)
         terms['loss'].backward()
         if config.grad_clip:
             torch.nn.utils.clip_grad_norm_(run.policy.parameters(), config.grad_clip)
-        optimiser.step()
+        optimizer.step()
         step += 1
         values = {k: float(v.detach()) for k, v in terms.items()}
         for key, value in values.items():
             sums[key] = sums.get(key, 0.0) + value * len(chunk)
         seen += len(chunk)
-        step_rows.append({'step': step, 'epoch': epoch, 'lr': optimiser.param_groups[0]['lr'], **values})
+        step_rows.append({'step': step, 'epoch': epoch, 'lr': optimizer.param_groups[0]['lr'], **values})
         if bar is not None:
             bar.update(1)
             bar.set_postfix(epoch=epoch, loss=f'{values["loss"]:.4f}', refresh=False)

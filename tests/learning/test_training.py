@@ -24,16 +24,16 @@ def loss_on(policy, data, context, index):
 
 def fit(policy, data, context, batch_size: int, steps: int = 200, kl_warmup_steps: int = 0) -> None:
     """Adam on random training batches, the KL weight rising over the first kl_warmup_steps."""
-    optimiser = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    optimizer = torch.optim.Adam(policy.parameters(), lr=3e-3)
     generator = torch.Generator().manual_seed(0)
     for step in range(steps):
         index = data.train_index[torch.randint(len(data.train_index), (batch_size,), generator=generator)]
         if kl_warmup_steps:
             context.kl_scale = min(1.0, step / kl_warmup_steps)
         loss = policy.loss(data.batch(index), context)['loss']
-        optimiser.zero_grad()
+        optimizer.zero_grad()
         loss.backward()
-        optimiser.step()
+        optimizer.step()
     context.kl_scale = 1.0
 
 
