@@ -1,23 +1,12 @@
 """Shared fixtures: a tiny dataset (6 episodes) and tiny model configurations, so tests stay fast."""
 
-import dataclasses
-
 import pytest
 import torch
 
-from nidm_ros.data.dataset import DatasetConfig, build_dataset
+from nidm_ros.data.dataset import build_dataset, DatasetConfig
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.objective import HUBER_ONLY, LossContext
-from nidm_ros.learning.registry import LEARNED_MODELS, build_policy, default_config
-
-TINY = {
-    'nidm': dict(history_hidden=16, future_hidden=8, belief_hidden=16, projection_hidden=16, attention_hidden=16),
-    'cvae': dict(history_hidden=16, future_hidden=8, belief_hidden=16, projection_hidden=16, decoder_hidden=16),
-    'mlp': dict(hidden=16),
-    'lstm': dict(hidden=16),
-    'latent_mlp': dict(encoder_hidden=16, hidden=16),
-}
-"""Small sizes of every model for tests."""
+from nidm_ros.learning.registry import LEARNED_MODELS
 
 # one thread: these tensors are small, and OpenMP barriers stall badly on shared, busy cores
 torch.set_num_threads(1)
@@ -64,15 +53,6 @@ def data(dataset):
 @pytest.fixture(scope='session')
 def context(data):
     return LossContext.of_data(data, rollout_loss=HUBER_ONLY)
-
-
-def tiny_config(name, dataset):
-    return dataclasses.replace(default_config(name, dataset.sim_config), **TINY[name])
-
-
-def tiny_policy(name, dataset, seed=0):
-    torch.manual_seed(seed)
-    return build_policy(name, tiny_config(name, dataset), dataset.scaler)
 
 
 @pytest.fixture(params=sorted(LEARNED_MODELS))

@@ -6,11 +6,17 @@ import pytest
 import torch
 
 from nidm_ros.data.features import FEATURES
-from nidm_ros.learning.checkpoint import (CHECKPOINT_FORMAT, CheckpointError, content_digest, load_checkpoint,
-                                         save_checkpoint, seal_checkpoint)
+from nidm_ros.learning.checkpoint import (
+    CHECKPOINT_FORMAT,
+    CheckpointError,
+    content_digest,
+    load_checkpoint,
+    save_checkpoint,
+    seal_checkpoint,
+)
 from nidm_ros.learning.objective import rollout
 from nidm_ros.learning.train import TrainConfig
-from tests.learning.conftest import tiny_config, tiny_policy
+from tests.learning.helpers import tiny_config, tiny_policy
 
 
 def save(policy, name, dataset, path, config=None):

@@ -9,8 +9,8 @@ import torch
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.diagnose import main, sample_calibration
-from nidm_ros.learning.train import TrainConfig, train
-from tests.learning.conftest import tiny_config
+from nidm_ros.learning.train import train, TrainConfig
+from tests.learning.helpers import tiny_config
 
 
 def synthetic(drivers: int, samples: int, width: float, seed: int = 0):

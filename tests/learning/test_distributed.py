@@ -1,10 +1,10 @@
 """Training scales past one process: two CPU processes train together with DistributedDataParallel (gloo)."""
 
 import os
+from pathlib import Path
 import socket
 import subprocess
 import sys
-from pathlib import Path
 
 import torch
 

@@ -4,8 +4,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-import torch
 from scipy.stats import ks_2samp
+import torch
 
 from nidm_ros.data.features import CH, episode_tracks, state_channels
 from nidm_ros.learning import idm_filter as F

@@ -6,7 +6,7 @@ import torch
 
 from nidm_ros.learning.idm_layer import ACCEL_CLIP, bounded_parameters, idm_acceleration, parameter_bounds
 from nidm_ros.sim import idm as sim_idm
-from nidm_ros.sim.config import IDM_PARAMETERS, DriverConfig, ParameterRange
+from nidm_ros.sim.config import DriverConfig, IDM_PARAMETERS, ParameterRange
 
 
 def random_scene(n, seed):

@@ -9,8 +9,8 @@ from nidm_ros.data.features import CH
 from nidm_ros.learning.idm_layer import idm_acceleration
 from nidm_ros.learning.nidm import NIDM
 from nidm_ros.learning.objective import rollout
-from nidm_ros.learning.scene import UNOBSERVED_CHANNELS, integrate
-from tests.learning.conftest import tiny_config, tiny_policy
+from nidm_ros.learning.scene import integrate, UNOBSERVED_CHANNELS
+from tests.learning.helpers import tiny_config, tiny_policy
 
 LATENT_MODELS = {'nidm', 'cvae', 'latent_mlp'}
 

@@ -8,10 +8,10 @@ import torch
 from nidm_ros.cli import main
 from nidm_ros.configuration import ConfigError
 from nidm_ros.learning.checkpoint import load_checkpoint
-from nidm_ros.learning.objective import HUBER_ONLY, RolloutLossConfig, parameter_spread
+from nidm_ros.learning.objective import HUBER_ONLY, parameter_spread, RolloutLossConfig
 from nidm_ros.learning.registry import build_policy
 from nidm_ros.learning.train import TrainConfig
-from tests.learning.conftest import tiny_config
+from tests.learning.helpers import tiny_config
 
 
 def test_the_default_recipe_is_the_crps_of_eight_prior_rollouts_without_huber_terms():

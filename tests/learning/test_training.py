@@ -12,8 +12,8 @@ from nidm_ros.cli import main
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.objective import HUBER_ONLY, Objective
 from nidm_ros.learning.registry import build_policy
-from nidm_ros.learning.train import TrainConfig, train
-from tests.learning.conftest import TINY, tiny_config, tiny_policy
+from nidm_ros.learning.train import train, TrainConfig
+from tests.learning.helpers import TINY, tiny_config, tiny_policy
 
 
 def loss_on(policy, data, context, index):
