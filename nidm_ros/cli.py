@@ -28,6 +28,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     'dataset': ('nidm_ros.commands.dataset', 'build the training dataset (windows, split, scaler)'),
     'plot-episode': ('nidm_ros.commands.plot_episode', 'draw one episode as a time-position diagram'),
     'train': ('nidm_ros.commands.train', 'train NIDM or a baseline and save a checkpoint'),
+    'diagnose': ('nidm_ros.commands.diagnose', 'check checkpoints on validation windows: RWSE, calibration, θ'),
     'evaluate': ('nidm_ros.commands.evaluate', 'evaluate the models (seeds, scenarios, protocols), write the report'),
     'cross-world': ('nidm_ros.commands.cross_world', 'evaluate the models in SUMO, write docs/results_sumo.md'),
     'analyze': ('nidm_ros.commands.analyze', 'analyze a recorded bag: RWSE, calibration, collisions, attention'),

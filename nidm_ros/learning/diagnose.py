@@ -16,26 +16,30 @@ The windows are drawn from the calibration split by default: the validation epis
 checkpoint's training held out of its validation loss (`TrainConfig.calibration_holdout`), so
 that a recipe chosen on these figures was chosen on data that chose nothing else.
 
-  .venv/bin/python -m nidm_ros.learning.diagnose models/nidm.pt models/cvae.pt
+Its command line is `nidm diagnose` (nidm_ros.commands.diagnose).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from nidm_ros.data.dataset import Dataset
 from nidm_ros.data.features import CH
-from nidm_ros.learning.batches import WindowData
 from nidm_ros.errors import InputError
-from nidm_ros.evaluation.calibration import (calibrated_interval_coverage, calibrated_outside_share,
-                                             calibrated_rank_ks, horizon_indices, outside_range, parameter_coverage,
-                                             pit_ranks, rank_histogram, rank_ks)
+from nidm_ros.evaluation.calibration import (
+    calibrated_interval_coverage,
+    calibrated_outside_share,
+    calibrated_rank_ks,
+    horizon_indices,
+    outside_range,
+    parameter_coverage,
+    pit_ranks,
+    rank_histogram,
+    rank_ks,
+)
+from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.objective import rollout
 from nidm_ros.learning.scene import FeatureScaler
@@ -143,60 +147,3 @@ def diagnosis_windows(data: WindowData, checkpoint: Path, split: str, count: int
                          'use --split validation')
     order = torch.randperm(len(index), generator=torch.Generator().manual_seed(seed))
     return index[order[:count]]
-
-
-def _print(path: Path, out: dict) -> None:
-    line = '  '.join(f'{h:g} s {out["rwse_position"][h]:.3f} m / {out["rwse_speed"][h]:.3f} m/s'
-                     for h in out['rwse_position'])
-    print(f'{path.name}: RWSE position / speed at {line}')
-    if 'outside' in out:
-        outside = ', '.join(f'{h:g} s {100 * v:.1f} %' for h, v in out['outside'].items())
-        ks = ', '.join(f'{v:.3f}' for v in out['rank_ks'].values())
-        print(f'  truth outside the samples at {outside} (calibrated {100 * out["calibrated_outside"]:.1f} %); '
-              f'rank KS {ks} (calibrated {out["calibrated_rank_ks"]:.3f})')
-    if 'theta_coverage' in out:
-        print('  θ_IDM inside the central 90 %: ' + ', '.join(f'{k} {100 * v:.1f} %' for k, v in
-                                                         out['theta_coverage'].items())
-              + f' (calibrated {100 * out["calibrated_theta_coverage"]:.1f} %)')
-    if 'spearman' in out:
-        print('  Spearman ρ of θ_IDM vs truth: ' + ', '.join(f'{k} {v:.3f}' for k, v in out['spearman'].items()))
-    if 'attention' in out:
-        print(f'  mean w_merger: {out["attention"]["yielding"]:.3f} where the driver yielded, '
-              f'{out["attention"]["not_yielding"]:.4f} elsewhere')
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('checkpoints', type=Path, nargs='+')
-    parser.add_argument('--dataset', type=Path, default=Path('data/dataset.npz'))
-    parser.add_argument('--split', choices=('calibration', 'selection', 'validation'), default='calibration',
-                        help='which validation windows (default: the calibration split the training held out)')
-    parser.add_argument('--windows', type=int, default=3000, help='windows of the split (random, fixed seed)')
-    parser.add_argument('--samples', type=int, default=10, help='prior samples per window')
-    parser.add_argument('--seed', type=int, default=0)
-    parser.add_argument('--json', type=Path, help='also write the figures to this file')
-    args = parser.parse_args(argv)
-    if args.windows < 1 or args.samples < 1:
-        print('error: --windows and --samples must be >= 1', file=sys.stderr)
-        return 2
-    torch.set_num_threads(1)
-    try:
-        data = WindowData(Dataset.load(args.dataset))
-        results = {}
-        for path in args.checkpoints:
-            windows = diagnosis_windows(data, path, args.split, args.windows, args.seed)
-            if not results:
-                print(f'{len(windows)} {args.split} windows × {args.samples} prior samples, '
-                      'other vehicles from the data')
-            results[str(path)] = out = diagnose(path, data, windows, args.samples, args.seed)
-            _print(path, out)
-    except InputError as error:
-        print(f'error: {error}', file=sys.stderr)
-        return 2
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=1))
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -73,7 +73,7 @@ class TrainConfig(Validated):
     """Validate on the first this many of the (shuffled) validation windows only (0: all); for short experiments."""
     calibration_holdout: float = 0.25
     """Share of the validation episodes held out of the validation loss, for choosing the recipe on
-    calibration (`nidm_ros.learning.diagnose`); the rest choose the epoch."""
+    calibration (`nidm diagnose`); the rest choose the epoch."""
     rollout_loss: RolloutLossConfig = RolloutLossConfig()
     """The terms of NIDM's and the CVAE's rollout loss (its fields are flags of their own)."""
 

@@ -8,7 +8,8 @@ import torch
 
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.checkpoint import load_checkpoint
-from nidm_ros.learning.diagnose import main, sample_calibration
+from nidm_ros.cli import main as nidm
+from nidm_ros.learning.diagnose import sample_calibration
 from nidm_ros.learning.train import train, TrainConfig
 from tests.learning.helpers import tiny_config
 
@@ -57,7 +58,7 @@ def test_the_diagnose_command_reports_calibration_on_the_held_out_windows(datase
     _, info = load_checkpoint(out)
     assert info.dataset['calibration_windows'] == len(data.validation_split(0.5, 2021)[1]) > 0
     figures = tmp_path / 'diagnosis.json'
-    assert main([str(out), '--dataset', str(dataset_path), '--windows', '50', '--samples', '4',
+    assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--windows', '50', '--samples', '4',
                  '--json', str(figures)]) == 0
     printed = capsys.readouterr().out
     assert '50 calibration windows' in printed and 'truth outside the samples' in printed and 'θ_IDM inside' in printed
@@ -66,7 +67,7 @@ def test_the_diagnose_command_reports_calibration_on_the_held_out_windows(datase
     held_out = tmp_path / 'all.pt'
     train('nidm', data, held_out, TrainConfig(epochs=1, max_steps=1, batch_size=16, calibration_holdout=0.0),
           tiny_config('nidm', dataset), progress=False)
-    assert main([str(held_out), '--dataset', str(dataset_path)]) == 2
+    assert nidm(['diagnose', str(held_out), '--dataset', str(dataset_path)]) == 2
     assert 'held no validation episodes out' in capsys.readouterr().err
-    assert main([str(out), '--dataset', str(dataset_path), '--samples', '0']) == 2
-    assert main([str(tmp_path / 'none.pt'), '--dataset', str(dataset_path)]) == 2
+    assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--samples', '0']) == 2
+    assert nidm(['diagnose', str(tmp_path / 'none.pt'), '--dataset', str(dataset_path)]) == 2
