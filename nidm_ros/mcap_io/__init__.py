@@ -1,6 +1,8 @@
 """
-Bags without ROS: write and read rosbag2 bag folders (metadata.yaml version 9 + zstd-chunked MCAP
-with ros2msg schemas) from serialized CDR messages. Nothing here imports rclpy.
+Bags without ROS: write and read rosbag2 bag folders from serialized CDR messages.
+
+The folders hold metadata.yaml version 9 + zstd-chunked MCAP with ros2msg schemas. Nothing here
+imports rclpy.
 
 - BagWriter: record serialized messages (e.g. rclpy.serialization.serialize_message output);
   crash-tolerant (chunks and metadata.yaml reach the disk as the recording goes).
@@ -11,13 +13,23 @@ with ros2msg schemas) from serialized CDR messages. Nothing here imports rclpy.
 """
 
 from nidm_ros.mcap_io.definitions import DefinitionSource, MessageDefinition
-from nidm_ros.mcap_io.errors import (BagClosedError, BagError, BagExistsError, BagNotFoundError,
-                                     CorruptBagError, MessageDecodeError, NotABagError, TopicNotRegisteredError,
-                                     TopicTypeMismatchError, UnknownMessageTypeError, UnsupportedBagError)
-from nidm_ros.mcap_io.metadata import METADATA_FILE, BagMetadata, FileMetadata, TopicMetadata
+from nidm_ros.mcap_io.errors import (
+                                     BagClosedError,
+                                     BagError,
+                                     BagExistsError,
+                                     BagNotFoundError,
+                                     CorruptBagError,
+                                     MessageDecodeError,
+                                     NotABagError,
+                                     TopicNotRegisteredError,
+                                     TopicTypeMismatchError,
+                                     UnknownMessageTypeError,
+                                     UnsupportedBagError,
+)
+from nidm_ros.mcap_io.metadata import BagMetadata, FileMetadata, METADATA_FILE, TopicMetadata
 from nidm_ros.mcap_io.qos import INFINITE, QosDuration, QosProfile
-from nidm_ros.mcap_io.reader import BagMessage, BagReader, DecodedBagMessage, TopicInfo, read_bag, read_bag_decoded
-from nidm_ros.mcap_io.repair import RepairReport, reindex_bag, repair_bag, write_metadata
+from nidm_ros.mcap_io.reader import BagMessage, BagReader, DecodedBagMessage, read_bag, read_bag_decoded, TopicInfo
+from nidm_ros.mcap_io.repair import reindex_bag, repair_bag, RepairReport, write_metadata
 from nidm_ros.mcap_io.writer import BagWriter
 
 __all__ = [

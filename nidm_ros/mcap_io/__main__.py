@@ -1,14 +1,15 @@
 """
-`python -m nidm_ros.mcap_io info|reindex|repair <bag>`: look into a bag, rebuild its
-metadata.yaml, or complete a bag whose recorder was killed. Exit status 2 with one line on a bag
-error (a missing, damaged or unknown file).
+Look into a bag, rebuild its metadata.yaml, or complete a bag whose recorder was killed.
+
+`python -m nidm_ros.mcap_io info|reindex|repair <bag>`. Exit status 2 with one line on a bag error
+(a missing, damaged or unknown file).
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Sequence
+import sys
 
 from nidm_ros.mcap_io.errors import BagError
 from nidm_ros.mcap_io.reader import BagReader

@@ -10,12 +10,12 @@ type description next to the .msg file. Pure Python: the ament index is read fro
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import json
 import os
+from pathlib import Path
 import re
 import sys
-from dataclasses import dataclass
-from pathlib import Path
 
 from nidm_ros.mcap_io.errors import UnknownMessageTypeError
 
@@ -121,7 +121,7 @@ class DefinitionSource:
             if text is None:
                 raise UnknownMessageTypeError(
                     f"no {extension} definition of '{type_name}' (needed by '{root}') in the ament index "
-                    f"({os.pathsep.join(map(str, self.prefixes))}): build and install its package")
+                    f'({os.pathsep.join(map(str, self.prefixes))}): build and install its package')
             result = text
             for dependency in self._dependencies(text, extension, split_type_name(type_name)[0]):
                 if dependency not in seen:
@@ -136,7 +136,7 @@ class DefinitionSource:
 
     def full_text(self, type_name: str) -> MessageDefinition:
         """
-        The concatenated definition of a type ("pkg/msg/Type"), as rosbag2 records it.
+        Return the concatenated definition of a type ("pkg/msg/Type"), as rosbag2 records it.
 
         :raises UnknownMessageTypeError: when the type or one of its dependencies has no
             definition in the ament index.
@@ -150,13 +150,13 @@ class DefinitionSource:
             else:
                 raise UnknownMessageTypeError(
                     f"message type '{type_name}' not found in the ament index "
-                    f"({os.pathsep.join(map(str, self.prefixes))}): is its package built and installed, "
+                    f'({os.pathsep.join(map(str, self.prefixes))}): is its package built and installed, '
                     'and AMENT_PREFIX_PATH set?')
             self._full[type_name] = definition
         return self._full[type_name]
 
     def type_hash(self, type_name: str) -> str:
-        """The RIHS01 type hash from share/<pkg>/<ns>/<Type>.json, or '' where there is none."""
+        """Return the RIHS01 type hash from share/<pkg>/<ns>/<Type>.json, or '' where there is none."""
         path = self._file(type_name, '.json')
         if path is None or not path.is_file():
             return ''

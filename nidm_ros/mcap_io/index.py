@@ -1,6 +1,8 @@
 """
-One .mcap storage file indexed for reading: where each chunk (or message outside chunks) lies, its
-time range and channels, with the file's schemas, channels and message counts.
+One .mcap storage file indexed for reading.
+
+The index says where each chunk (or message outside chunks) lies, its time range and channels,
+with the file's schemas, channels and message counts.
 
 A complete file is indexed from its summary. One without a readable summary (cut by SIGKILL, a full
 disk, a copy in progress) is scanned record by record up to the first record that is cut or corrupt,
@@ -10,10 +12,10 @@ NotABagError, one with a damaged header CorruptBagError.
 
 from __future__ import annotations
 
-import io
-import struct
 from dataclasses import dataclass, field
+import io
 from pathlib import Path
+import struct
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
@@ -113,7 +115,7 @@ def _index_from_summary(handle, index: FileIndex, file_index: int, size: int) ->
     for chunk in summary.chunk_indexes:
         channels = frozenset(chunk.message_index_offsets) or None
         index.sources.append(Source(chunk.message_start_time, chunk.message_end_time, file_index,
-                                     chunk.chunk_start_offset, channels))
+                                    chunk.chunk_start_offset, channels))
     if statistics.message_count:
         index.add_times(statistics.message_start_time, statistics.message_end_time)
     return True
@@ -144,7 +146,7 @@ def _scan(handle, index: FileIndex, file_index: int, size: int, validate_crcs: b
                 index.counts[record.channel_id] = index.counts.get(record.channel_id, 0) + 1
                 first = record.log_time if first is None else min(first, record.log_time)
                 last = record.log_time if last is None else max(last, record.log_time)
-        if first is not None:
+        if first is not None and last is not None:  # set together
             index.sources.append(Source(first, last, file_index, offset, frozenset(channels)))
             index.add_times(first, last)
 
@@ -224,6 +226,8 @@ def _check_header(handle, path: Path, size: int) -> bool:
 
 def index_file(path: Path, file_index: int, validate_crcs: bool) -> FileIndex:
     """
+    Index one .mcap storage file, from its summary or, without a readable one, record by record.
+
     :raises NotABagError: for an empty or non-MCAP file.
     :raises CorruptBagError: for a damaged header.
     """

@@ -13,7 +13,7 @@ from typing import Any
 import yaml
 
 from nidm_ros.mcap_io.errors import CorruptBagError, UnsupportedBagError
-from nidm_ros.mcap_io.qos import QosProfile, parse_profiles
+from nidm_ros.mcap_io.qos import parse_profiles, QosProfile
 
 METADATA_FILE = 'metadata.yaml'
 """The metadata file's name in a bag folder."""
@@ -85,7 +85,7 @@ class BagMetadata:
     compression_mode: str = ''
 
     def to_dict(self) -> dict[str, Any]:
-        """The inner map, in rosbag2's key order (also the MCAP 'rosbag2' metadata record)."""
+        """Return the inner map, in rosbag2's key order (also the MCAP 'rosbag2' metadata record)."""
         return {
             'version': self.version,
             'storage_identifier': self.storage_identifier,
@@ -102,7 +102,7 @@ class BagMetadata:
         }
 
     def to_yaml(self) -> str:
-        """The text of metadata.yaml."""
+        """Return the text of metadata.yaml."""
         return yaml.safe_dump({'rosbag2_bagfile_information': self.to_dict()}, sort_keys=False,
                               default_flow_style=False, width=1000)
 
@@ -122,7 +122,7 @@ class BagMetadata:
             if storage != 'mcap':
                 raise UnsupportedBagError(
                     f"{source}: storage '{storage}' is not supported, only mcap "
-                    "(convert it with `ros2 bag convert` on a full ROS 2 install)")
+                    '(convert it with `ros2 bag convert` on a full ROS 2 install)')
             topics = []
             for entry in info.get('topics_with_message_count') or []:
                 meta = entry['topic_metadata']

@@ -38,7 +38,7 @@ class QosDuration:
 
     @property
     def nanoseconds(self) -> int:
-        """The duration [ns]."""
+        """Return the duration [ns]."""
         return self.sec * 1_000_000_000 + self.nsec
 
     def to_dict(self) -> dict[str, int]:
@@ -98,7 +98,7 @@ class QosProfile:
         object.__setattr__(self, 'avoid_ros_namespace_conventions', bool(self.avoid_ros_namespace_conventions))
 
     def to_dict(self) -> dict[str, Any]:
-        """The metadata.yaml version 9 form, keys in rosbag2's order."""
+        """Return the metadata.yaml version 9 form, keys in rosbag2's order."""
         return {
             'history': self.history, 'depth': self.depth, 'reliability': self.reliability,
             'durability': self.durability, 'deadline': self.deadline.to_dict(),
@@ -125,7 +125,7 @@ class QosProfile:
 
         Duck-typed, so this module needs no rclpy.
         """
-        def name(policy: Any) -> str:
+        def name(policy: Any) -> Any:  # the policy's name, or its rmw integer: __post_init__ takes both
             return getattr(policy, 'name', policy) if not isinstance(policy, int) else policy
 
         def duration(value: Any) -> QosDuration:
@@ -139,7 +139,7 @@ class QosProfile:
 
 
 def dump_profiles(profiles: 'list[QosProfile] | tuple[QosProfile, ...]') -> str:
-    """The offered_qos_profiles string of an MCAP channel: the version 9 YAML list."""
+    """Return the offered_qos_profiles string of an MCAP channel: the version 9 YAML list."""
     if not profiles:
         return ''
     return yaml.safe_dump([p.to_dict() for p in profiles], sort_keys=False, default_flow_style=False).strip()
@@ -147,8 +147,10 @@ def dump_profiles(profiles: 'list[QosProfile] | tuple[QosProfile, ...]') -> str:
 
 def parse_profiles(value: Any) -> tuple[QosProfile, ...]:
     """
-    Read offered_qos_profiles in any rosbag2 form: a YAML string (channel metadata, version <= 8
-    metadata.yaml) or a list of maps (version 9 metadata.yaml); '' or None give no profile.
+    Read offered_qos_profiles in any rosbag2 form.
+
+    The forms are a YAML string (channel metadata, version <= 8 metadata.yaml) or a list of maps
+    (version 9 metadata.yaml); '' or None give no profile.
 
     :raises ValueError: on YAML that is no list of QoS profiles.
     """

@@ -1,36 +1,42 @@
 """
-BagReader: read rosbag2 bags (a folder with metadata.yaml and .mcap files, or one .mcap file) in
-log-time order, as raw CDR bytes or decoded, tolerating bags whose recorder was killed.
+BagReader: read rosbag2 bags in log-time order, tolerating bags whose recorder was killed.
 
-A complete .mcap is indexed from its summary. One without a readable summary (cut by SIGKILL, a
-full disk, a copy in progress) is scanned record by record up to the last complete chunk
-(`nidm_ros.mcap_io.index`); the reader then reports ``truncated`` and counts what it recovered. A missing or unreadable
-metadata.yaml is rebuilt from the storage files. Files that are no bag raise a BagError subclass
-saying what is wrong, never a low-level exception.
+A bag is a folder with metadata.yaml and .mcap files, or one .mcap file; its messages come as raw
+CDR bytes or decoded. A complete .mcap is indexed from its summary. One without a readable summary
+(cut by SIGKILL, a full disk, a copy in progress) is scanned record by record up to the last
+complete chunk (`nidm_ros.mcap_io.index`); the reader then reports ``truncated`` and counts what
+it recovered. A missing or unreadable metadata.yaml is rebuilt from the storage files. Files that
+are no bag raise a BagError subclass saying what is wrong, never a low-level exception.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import heapq
 import io
 import itertools
 import os
-import re
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Iterator, NamedTuple
+import re
+from typing import Any, BinaryIO, Iterable, Iterator, NamedTuple
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Message, Schema
 
 from nidm_ros.mcap_io.definitions import DefinitionSource, MessageDefinition
-from nidm_ros.mcap_io.errors import (BagNotFoundError, CorruptBagError, MessageDecodeError, NotABagError,
-                                     UnknownMessageTypeError, UnsupportedBagError)
-from nidm_ros.mcap_io.index import FileIndex, Source, chunk_records, index_file, opcode_name, read_record
-from nidm_ros.mcap_io.metadata import METADATA_FILE, BagMetadata, FileMetadata, TopicMetadata
-from nidm_ros.mcap_io.qos import QosProfile, parse_profiles
+from nidm_ros.mcap_io.errors import (
+    BagNotFoundError,
+    CorruptBagError,
+    MessageDecodeError,
+    NotABagError,
+    UnknownMessageTypeError,
+    UnsupportedBagError,
+)
+from nidm_ros.mcap_io.index import chunk_records, FileIndex, index_file, opcode_name, read_record, Source
+from nidm_ros.mcap_io.metadata import BagMetadata, FileMetadata, METADATA_FILE, TopicMetadata
+from nidm_ros.mcap_io.qos import parse_profiles, QosProfile
 
 
 class BagMessage(NamedTuple):
@@ -147,7 +153,7 @@ class BagReader:
         """Whether the bag needs no repair: complete files (and, for a folder, a metadata.yaml)."""
         self.problems: tuple[str, ...] = tuple(problems)
         """What is wrong with the bag, one line each (empty for a sound bag)."""
-        times = [(i.start, i.end) for i in self._files if i.start is not None]
+        times = [(i.start, i.end) for i in self._files if i.start is not None and i.end is not None]
         self.start_time_ns: int | None = min(t[0] for t in times) if times else None
         """Log time of the first readable message [ns] (None without messages)."""
         self.end_time_ns: int | None = max(t[1] for t in times) if times else None
@@ -250,7 +256,9 @@ class BagReader:
     @property
     def duration_ns(self) -> int:
         """Last minus first readable log time [ns] (0 without messages)."""
-        return 0 if self.start_time_ns is None else self.end_time_ns - self.start_time_ns
+        if self.start_time_ns is None or self.end_time_ns is None:  # set together
+            return 0
+        return self.end_time_ns - self.start_time_ns
 
     def messages(self, topics: Iterable[str] | str | None = None, *, start_ns: int | None = None,
                  end_ns: int | None = None) -> Iterator[BagMessage]:
@@ -263,7 +271,7 @@ class BagReader:
         :raises CorruptBagError: when a chunk the summary points at cannot be read.
         """
         wanted = None if topics is None else ({topics} if isinstance(topics, str) else set(topics))
-        channel_filter = {}
+        channel_filter: dict[int, set[int]] = {}  # file index -> channel ids
         for (file_index, channel_id), (topic, _) in self._channel_types.items():
             if wanted is None or topic in wanted:
                 channel_filter.setdefault(file_index, set()).add(channel_id)
@@ -275,7 +283,7 @@ class BagReader:
                          key=lambda s: (s.start, s.file_index, s.offset))
         if not sources:
             return
-        handles = {}
+        handles: dict[int, BinaryIO] = {}  # file index -> open file
         counter = itertools.count()
         heap: list = []
         try:
@@ -316,8 +324,10 @@ class BagReader:
 
     def validate(self, topics: Iterable[str] | str | None = None) -> int:
         """
-        Read every message once (chunks decompressed, their CRCs checked), so that a consumer can
-        refuse a damaged bag before it acts on any of it (the replay node publishes nothing then).
+        Read every message once (chunks decompressed, their CRCs checked).
+
+        So a consumer can refuse a damaged bag before it acts on any of it (the replay node
+        publishes nothing then).
 
         :param topics: only the chunks holding these topics (default: all).
         :return: the messages read.
@@ -328,8 +338,9 @@ class BagReader:
     def decoded_messages(self, topics: Iterable[str] | str | None = None, *, start_ns: int | None = None,
                          end_ns: int | None = None) -> Iterator[DecodedBagMessage]:
         """
-        As messages(), decoded with mcap_ros2 from the definitions stored in the bag (or, where the
-        bag has none usable, from the ament index).
+        Yield the messages as messages() does, decoded with mcap_ros2.
+
+        The definitions come from the bag (or, where the bag has none usable, from the ament index).
 
         :raises MessageDecodeError: for a message that does not decode with its definition.
         :raises UnknownMessageTypeError: for a type without any usable definition.
@@ -345,7 +356,8 @@ class BagReader:
             try:
                 message = decoder(data)
             except Exception as error:  # noqa: BLE001 - any decoding failure
-                raise MessageDecodeError(f'{topic} ({type_name}) at {log_time_ns} ns does not decode: {error}') from None
+                raise MessageDecodeError(
+                    f'{topic} ({type_name}) at {log_time_ns} ns does not decode: {error}') from None
             yield DecodedBagMessage(topic, log_time_ns, type_name, message)
 
     def _decoder(self, factory, topic: str, schema_id: int):
@@ -371,12 +383,12 @@ class BagReader:
 
     # ----------------------------------------------------------------------------------------
     def metadata(self) -> BagMetadata:
-        """The metadata of what is readable, as rosbag2 would write it (used to rebuild metadata.yaml)."""
+        """Return the metadata of what is readable, as rosbag2 would write it (used to rebuild metadata.yaml)."""
         base = self.path if self.path.is_dir() else self.path.parent
         files = []
         for index in self._files:
             start = index.start or 0
-            duration = 0 if index.start is None else index.end - index.start
+            duration = 0 if index.start is None or index.end is None else index.end - index.start
             files.append(FileMetadata(os.path.relpath(index.path, base), start, duration, index.message_count))
         stored = self.stored_metadata
         return BagMetadata(
@@ -405,4 +417,3 @@ def read_bag_decoded(path: str | os.PathLike,
                      topics: Iterable[str] | str | None = None) -> Iterator[DecodedBagMessage]:
     """As read_bag, with each message decoded: (topic, log_time_ns, type_name, message)."""
     return BagReader(path).decoded_messages(topics)
-

@@ -1,19 +1,20 @@
 """
-Rebuild metadata.yaml of a bag (as `ros2 bag reindex`) and complete .mcap files that were cut
-(as `mcap recover`): every readable message is kept, in its original order.
+Rebuild metadata.yaml of a bag (as `ros2 bag reindex`) and complete .mcap files that were cut.
+
+Completing works as `mcap recover` does: every readable message is kept, in its original order.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
+import os
 from pathlib import Path
 
 import yaml
 
 from nidm_ros.mcap_io.definitions import MessageDefinition
 from nidm_ros.mcap_io.errors import NotABagError
-from nidm_ros.mcap_io.metadata import METADATA_FILE, ROS_DISTRO, BagMetadata
+from nidm_ros.mcap_io.metadata import BagMetadata, METADATA_FILE, ROS_DISTRO
 from nidm_ros.mcap_io.qos import dump_profiles
 from nidm_ros.mcap_io.reader import BagReader
 from nidm_ros.mcap_io.writer import DEFAULT_CHUNK_SIZE, McapFileWriter
@@ -51,8 +52,9 @@ def write_metadata(path: str | os.PathLike, metadata: BagMetadata) -> Path:
 
 def reindex_bag(path: str | os.PathLike) -> BagMetadata:
     """
-    Rewrite a bag folder's metadata.yaml from its readable messages (`ros2 bag reindex`); the
-    storage files are not touched.
+    Rewrite a bag folder's metadata.yaml from its readable messages (`ros2 bag reindex`).
+
+    The storage files are not touched.
 
     :raises BagError: (a subclass) when the folder is no readable bag.
     """
@@ -75,8 +77,8 @@ def _rewrite(reader: BagReader, source: Path, target: Path, chunk_size: int) -> 
             channels[name] = writer.add_channel(name, MessageDefinition(info.type_name, definition.encoding,
                                                                         definition.text),
                                                 dump_profiles(info.offered_qos_profiles), info.type_description_hash)
-        for topic, log_time_ns, _, data in single.messages():
-            writer.add_message(channels[topic], log_time_ns, log_time_ns, data)
+        for topic_name, log_time_ns, _, data in single.messages():
+            writer.add_message(channels[topic_name], log_time_ns, log_time_ns, data)
             if writer.pending_bytes >= chunk_size:
                 writer.flush_chunk()
         writer.flush_chunk()
@@ -90,9 +92,10 @@ def _rewrite(reader: BagReader, source: Path, target: Path, chunk_size: int) -> 
 def repair_bag(path: str | os.PathLike, *, keep_original: bool = True,
                chunk_size: int = DEFAULT_CHUNK_SIZE) -> RepairReport:
     """
-    Make a bag whose recorder was killed whole again: complete every .mcap file that lacks its
-    summary (keeping all readable messages) and rewrite metadata.yaml. A sound bag is left as it is
-    except for metadata.yaml, which is rewritten.
+    Make a bag whose recorder was killed whole again.
+
+    Complete every .mcap file that lacks its summary (keeping all readable messages) and rewrite
+    metadata.yaml. A sound bag is left as it is except for metadata.yaml, which is rewritten.
 
     :param path: the bag folder (a bare .mcap file is completed in place).
     :param keep_original: keep each cut file as <name>.cut (else it is deleted).

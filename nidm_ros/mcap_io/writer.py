@@ -1,6 +1,8 @@
 """
-BagWriter: a rosbag2 bag folder (metadata.yaml version 9 + one zstd-chunked .mcap) written from
-serialized CDR messages, the way rosbag2's mcap storage plugin writes it.
+BagWriter: a rosbag2 bag folder written from serialized CDR messages.
+
+The folder (metadata.yaml version 9 + one zstd-chunked .mcap) is written the way rosbag2's mcap
+storage plugin writes it.
 
 Made to survive the recorder being killed: every completed chunk goes straight to the operating
 system (no user-space buffering), chunks are completed when they reach ``chunk_size`` bytes or
@@ -12,24 +14,30 @@ summary (BagReader reads it and says it is truncated; repair_bag completes it).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import operator
 import os
+from pathlib import Path
 import shutil
 import threading
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 import yaml
-from mcap.writer import CompressionType, Writer as McapWriter
 
 from nidm_ros import __version__
 from nidm_ros.mcap_io.definitions import DefinitionSource, MessageDefinition, split_type_name
-from nidm_ros.mcap_io.errors import (BagClosedError, BagExistsError, BagError, TopicNotRegisteredError,
-                                     TopicTypeMismatchError)
-from nidm_ros.mcap_io.metadata import METADATA_FILE, ROS_DISTRO, BagMetadata, FileMetadata, TopicMetadata
-from nidm_ros.mcap_io.qos import QosProfile, dump_profiles, parse_profiles
+from nidm_ros.mcap_io.errors import (
+    BagClosedError,
+    BagError,
+    BagExistsError,
+    TopicNotRegisteredError,
+    TopicTypeMismatchError,
+)
+from nidm_ros.mcap_io.metadata import BagMetadata, FileMetadata, METADATA_FILE, ROS_DISTRO, TopicMetadata
+from nidm_ros.mcap_io.qos import dump_profiles, parse_profiles, QosProfile
 
 LIBRARY = f'nidm_ros.mcap_io/{__version__}'
 """The MCAP header's library field."""
@@ -70,9 +78,11 @@ class _DirectStream:
 
 class McapFileWriter:
     """
-    One .mcap file with rosbag2's conventions: profile ros2, one ros2msg/ros2idl schema per type
-    holding its full definition, one cdr channel per topic with offered_qos_profiles and
-    topic_type_hash metadata, chunks completed only when asked (flush_chunk).
+    One .mcap file with rosbag2's conventions.
+
+    Profile ros2, one ros2msg/ros2idl schema per type holding its full definition, one cdr channel
+    per topic with offered_qos_profiles and topic_type_hash metadata, chunks completed only when
+    asked (flush_chunk).
 
     :param path: the file to create (must not exist).
     :param compression: 'zstd', 'lz4' or 'none'.
@@ -84,7 +94,9 @@ class McapFileWriter:
         self.path = Path(path)
         self._stream = _DirectStream(self.path)
         # chunks are completed by flush_chunk only, so the caller knows which messages are durable
-        self._writer = McapWriter(self._stream, chunk_size=1 << 62, compression=COMPRESSIONS[compression])
+        self._writer = McapWriter(
+            self._stream,  # type: ignore[arg-type]  # mcap's Writer only calls write(), tell(), flush(): no IO needed
+            chunk_size=1 << 62, compression=COMPRESSIONS[compression])
         self._writer.start(profile='ros2', library=LIBRARY)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
@@ -140,7 +152,7 @@ class _Times:
     last: int | None = None
 
     def add(self, other: '_Times') -> None:
-        if other.first is not None:
+        if other.first is not None and other.last is not None:  # set together
             self.first = other.first if self.first is None else min(self.first, other.first)
             self.last = other.last if self.last is None else max(self.last, other.last)
 
@@ -214,7 +226,7 @@ class BagWriter:
         if background_flush:
             if flush_interval is None or flush_interval <= 0:
                 raise ValueError('background_flush needs a positive flush_interval')
-            self._flush_thread = threading.Thread(target=self._flush_periodically, daemon=True,
+            self._flush_thread = threading.Thread(target=self._flush_periodically, args=(flush_interval,), daemon=True,
                                                   name=f'BagWriter flush {self.path.name}')
             self._flush_thread.start()
 
@@ -321,7 +333,8 @@ class BagWriter:
             entry = self._topics.get(topic)
             if entry is None:
                 if type_name is None:
-                    raise TopicNotRegisteredError(f'topic {topic} was not added to the bag (add_topic) and no type was given')
+                    raise TopicNotRegisteredError(
+                        f'topic {topic} was not added to the bag (add_topic) and no type was given')
                 self.add_topic(topic, type_name)
                 entry = self._topics[topic]
             elif type_name is not None:
@@ -345,6 +358,7 @@ class BagWriter:
     def close(self) -> BagMetadata | None:
         """
         Complete the bag: last chunk, MCAP summary and rosbag2 metadata record, metadata.yaml.
+
         Idempotent.
 
         :return: the final metadata (None when already closed).
@@ -367,10 +381,11 @@ class BagWriter:
             return metadata
 
     def metadata(self) -> BagMetadata:
-        """The metadata of the durable messages (all of them once closed)."""
+        """Return the metadata of the durable messages (all of them once closed)."""
         with self._lock:
             first = self._durable.first or 0
-            duration = 0 if self._durable.first is None else self._durable.last - self._durable.first
+            durable = self._durable
+            duration = 0 if durable.first is None or durable.last is None else durable.last - durable.first
             count = sum(t.durable_count for t in self._topics.values())
             return BagMetadata(
                 starting_time_ns=first, duration_ns=duration, message_count=count,
@@ -406,11 +421,11 @@ class BagWriter:
         if self.metadata_on_flush:
             self._write_metadata()
 
-    def _flush_periodically(self) -> None:
-        while not self._stop.wait(self.flush_interval / 4):
+    def _flush_periodically(self, interval: float) -> None:
+        while not self._stop.wait(interval / 4):
             with self._lock:
                 if (not self._closed and self._chunk_started is not None
-                        and self._clock() - self._chunk_started >= self.flush_interval):
+                        and self._clock() - self._chunk_started >= interval):
                     self._flush_chunk()
 
     def _stop_flush_thread(self) -> None:

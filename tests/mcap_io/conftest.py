@@ -8,7 +8,7 @@ import pytest
 
 @pytest.fixture(autouse=True)
 def ros_environment(monkeypatch):
-    """The ament index of this venv; DDS (should anything start it) stays on this machine."""
+    """Use the ament index of this venv; DDS (should anything start it) stays on this machine."""
     if not os.environ.get('AMENT_PREFIX_PATH'):
         monkeypatch.setenv('AMENT_PREFIX_PATH', sys.prefix)
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')

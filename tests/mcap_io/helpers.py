@@ -8,8 +8,9 @@ BASE_TIME_NS = 1_700_000_000_000_000_000
 
 
 def scene(episode: int, step: int, vehicles: int = 3):
-    """A TrafficScene with distinguishable values, stamped episode * 1000 s + step * 0.1 s (see step_of)."""
+    """Return a TrafficScene with distinguishable values, stamped episode * 1000 s + step * 0.1 s (see step_of)."""
     from builtin_interfaces.msg import Duration
+
     from nidm_msgs.msg import TrafficScene, VehicleState
 
     message = TrafficScene(step_duration=Duration(nanosec=100_000_000))
@@ -24,13 +25,14 @@ def scene(episode: int, step: int, vehicles: int = 3):
 
 
 def step_of(message) -> int:
-    """The step a scene made by `scene` was stamped with."""
+    """Return the step a scene made by `scene` was stamped with."""
     return (message.header.stamp.sec % 1000) * 10 + message.header.stamp.nanosec // 100_000_000
 
 
 def prediction(step: int, samples: int = 4, steps: int = 5):
-    """A PredictionArray of two vehicles stamped `step` seconds, K x (H + 1) points and K x H steps."""
+    """Return a PredictionArray of two vehicles stamped `step` seconds, K x (H + 1) points and K x H steps."""
     from builtin_interfaces.msg import Duration
+
     from nidm_msgs.msg import ParameterSummary, PredictionArray, VehiclePrediction
 
     message = PredictionArray(model_name='nidm', model_version='test-1', compute_time=Duration(nanosec=4_000_000))

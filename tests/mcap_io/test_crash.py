@@ -6,15 +6,15 @@ import subprocess
 import sys
 import time
 
-import yaml
 from mcap.reader import make_reader
 from rclpy.serialization import deserialize_message
+import yaml
 
 from nidm_msgs.msg import TrafficScene
 from nidm_ros.mcap_io import BagReader, repair_bag
 from tests.mcap_io.helpers import REPOSITORY, step_of
 
-RECORDER = '''
+RECORDER = """
 import sys, time
 from rclpy.serialization import serialize_message
 from nidm_ros.mcap_io import BagWriter
@@ -26,7 +26,7 @@ with BagWriter(sys.argv[1], chunk_size=4096, flush_interval=0.05, background_flu
         bag.write('/traffic/scene', serialize_message(scene(0, step)), 1_000_000_000 + step * 100_000_000)
         step += 1
         time.sleep(0.001)
-'''
+"""
 
 
 def durable_count(folder) -> int:
@@ -72,7 +72,7 @@ def test_sigkill_then_read_then_repair(tmp_path):
     with open(folder / 'killed_0.mcap', 'rb') as handle:
         assert make_reader(handle).get_summary().statistics.message_count == bag.message_count
     from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
     with AnyReader([folder], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         assert reader.message_count == bag.message_count
         rows = list(reader.messages())

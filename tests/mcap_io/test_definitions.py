@@ -9,7 +9,7 @@ from nidm_ros.mcap_io.definitions import DELIMITER_LINE, split_type_name
 
 
 def sections(text: str) -> list[str]:
-    """The type names after each delimiter, in order."""
+    """Return the type names after each delimiter, in order."""
     return [line[len('MSG: '):] for line in text.split('\n') if line.startswith('MSG: ')]
 
 

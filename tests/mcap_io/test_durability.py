@@ -2,8 +2,8 @@
 
 import threading
 
-import yaml
 from rclpy.serialization import serialize_message
+import yaml
 
 from nidm_ros.mcap_io import BagReader, BagWriter, reindex_bag, repair_bag
 from tests.mcap_io.helpers import BASE_TIME_NS, scene

@@ -3,12 +3,20 @@
 import os
 import shutil
 
-import pytest
 from mcap.reader import make_reader
+import pytest
 from rclpy.serialization import serialize_message
 
-from nidm_ros.mcap_io import (BagError, BagNotFoundError, BagReader, BagWriter, CorruptBagError, NotABagError,
-                              UnsupportedBagError, read_bag)
+from nidm_ros.mcap_io import (
+    BagError,
+    BagNotFoundError,
+    BagReader,
+    BagWriter,
+    CorruptBagError,
+    NotABagError,
+    read_bag,
+    UnsupportedBagError,
+)
 from tests.mcap_io.helpers import BASE_TIME_NS, scene
 
 
@@ -139,7 +147,7 @@ def test_copy_of_a_bag_is_read_through_its_metadata_file(small_bag, tmp_path):
 
 def test_a_damaged_header_is_refused_as_rosbags_refuses_it(small_bag, capsys):
     """Inverting bytes 8-40 (the Header record after the magic) went unnoticed: the summary at the end was intact."""
-    from rosbags.highlevel import AnyReader
+    from rosbags.highlevel import AnyReader, AnyReaderError
 
     from nidm_ros.mcap_io.__main__ import main
 
@@ -147,7 +155,7 @@ def test_a_damaged_header_is_refused_as_rosbags_refuses_it(small_bag, capsys):
     data = bytearray(path.read_bytes())
     data[8:40] = bytes(b ^ 0xFF for b in data[8:40])
     path.write_bytes(bytes(data))
-    with pytest.raises(Exception):  # the independent reader
+    with pytest.raises(AnyReaderError):  # the independent reader
         with AnyReader([small_bag]) as reader:
             list(reader.messages())
     with pytest.raises(CorruptBagError, match='damaged MCAP header'):

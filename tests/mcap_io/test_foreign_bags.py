@@ -1,7 +1,7 @@
 """Bags written by other tools (rosbags' rosbag2 writer, mcap_ros2's writer) read with BagReader."""
 
 from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 
 from nidm_ros.mcap_io import BagReader, read_bag_decoded
 

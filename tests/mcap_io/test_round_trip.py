@@ -1,18 +1,27 @@
 """Write a bag with BagWriter; read it back with BagReader, the mcap reader and rosbags."""
 
-import struct
 from pathlib import Path
+import struct
 
-import pytest
-import yaml
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
+import yaml
 
 from nidm_msgs.msg import PredictionArray, TrafficScene
-from nidm_ros.mcap_io import (BagClosedError, BagExistsError, BagReader, BagWriter, QosProfile,
-                              TopicNotRegisteredError, TopicTypeMismatchError, UnknownMessageTypeError,
-                              read_bag, read_bag_decoded)
+from nidm_ros.mcap_io import (
+    BagClosedError,
+    BagExistsError,
+    BagReader,
+    BagWriter,
+    QosProfile,
+    read_bag,
+    read_bag_decoded,
+    TopicNotRegisteredError,
+    TopicTypeMismatchError,
+    UnknownMessageTypeError,
+)
 from tests.mcap_io.helpers import BASE_TIME_NS, prediction, scene, step_of
 
 SCENES, PREDICTIONS = 60, 30
@@ -21,7 +30,7 @@ KEEP_LAST_1 = QosProfile(history='keep_last', depth=1, reliability='reliable', d
 
 
 def write_sample(path: Path, **options) -> Path:
-    """A bag of SCENES scenes at 10 Hz and a prediction for every second scene, 5 ms later."""
+    """Write a bag of SCENES scenes at 10 Hz and a prediction for every second scene, 5 ms later."""
     with BagWriter(path, custom_data={'seed': 7}, **options) as bag:
         bag.add_topic('/traffic/scene', 'nidm_msgs/msg/TrafficScene')
         bag.add_topic('/prediction/vehicles', 'nidm_msgs/msg/PredictionArray', qos=KEEP_LAST_1)
@@ -141,7 +150,7 @@ def test_mcap_reader_decodes_everything(sample):
 
 def test_rosbags_reads_the_folder(sample):
     from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
 
     with AnyReader([sample], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         counts = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
