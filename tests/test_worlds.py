@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from nidm_ros.data.dataset import Dataset, DatasetConfig, build_dataset
+from nidm_ros.data.dataset import build_dataset, Dataset, DatasetConfig
 from nidm_ros.data.features import CH
 from nidm_ros.sim import SimConfig
 from nidm_ros.sim.config import ConfigError
-from nidm_ros.worlds import WORLDS, describe, simulate
+from nidm_ros.worlds import describe, simulate, WORLDS
 
 
 @pytest.mark.parametrize('world', WORLDS)

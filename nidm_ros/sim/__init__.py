@@ -8,15 +8,39 @@ written once, in `nidm_ros.sim.kernel` and the formula modules it calls (idm, mo
 """
 
 from nidm_ros.sim.attention import yields_to_merger
-from nidm_ros.sim.config import (DRIVER_PARAMETERS, IDM_PARAMETERS, MAIN_LANE, RAMP_LANE, ConfigError,
-                                 DriverConfig, ParameterRange, RoadConfig, ScenarioConfig, SimConfig, VehicleConfig,
-                                 with_overrides)
+from nidm_ros.sim.config import (
+                                 ConfigError,
+                                 DRIVER_PARAMETERS,
+                                 DriverConfig,
+                                 IDM_PARAMETERS,
+                                 MAIN_LANE,
+                                 ParameterRange,
+                                 RAMP_LANE,
+                                 RoadConfig,
+                                 ScenarioConfig,
+                                 SimConfig,
+                                 VehicleConfig,
+                                 with_overrides,
+)
 from nidm_ros.sim.drivers import Drivers, sample_driver_parameters, spawn_episode
 from nidm_ros.sim.episodes import EpisodeLog, simulate, spawn
 from nidm_ros.sim.idm import desired_gap, equilibrium_gap, idm_acceleration
 from nidm_ros.sim.mobil import mobil_decision, mobil_incentive
-from nidm_ros.sim.world import (KEEP_LANE, MERGED, MERGING, NO_VEHICLE, Command, Neighbours, NonFiniteCommandError,
-                                StepRecord, TrafficState, find_neighbours, footprints_overlap, initial_state, step)
+from nidm_ros.sim.world import (
+                                 Command,
+                                 find_neighbours,
+                                 footprints_overlap,
+                                 initial_state,
+                                 KEEP_LANE,
+                                 MERGED,
+                                 MERGING,
+                                 Neighbours,
+                                 NO_VEHICLE,
+                                 NonFiniteCommandError,
+                                 step,
+                                 StepRecord,
+                                 TrafficState,
+)
 
 __all__ = [
     'Command', 'ConfigError', 'DRIVER_PARAMETERS', 'DriverConfig', 'Drivers', 'EpisodeLog', 'IDM_PARAMETERS',

@@ -1,5 +1,5 @@
 """
-C-IDM attention: does a main-road driver yield to its merger (follow it instead of its leader)?
+C-IDM attention: whether a main-road driver yields to its merger (follows it instead of its leader).
 
 Possible only for a merger that has decided to merge, is ahead of the driver, not beyond its
 leader and inside the merge section. Then the driver yields if it already did (sticky), if the
@@ -27,7 +27,7 @@ def yields_scalar(ego_position: float, ego_speed: float, leader_position: float,
                   attended_before: bool, accel_to_merger: float, politeness: float, safe_braking: float,
                   max_decel: float, ramp_start: float, main_center: float, lane_boundary: float,
                   lateral_speed: float) -> bool:
-    """The C-IDM decision of one driver; see `yields_to_merger` for the arguments."""
+    """Return the C-IDM decision of one driver; see `yields_to_merger` for the arguments."""
     if not (has_merger and merger_merging):
         return False
     if not (ego_position < merger_position and leader_position >= merger_position and merger_position >= ramp_start):

@@ -9,11 +9,11 @@ exists anywhere. Each section validates itself on construction (nidm_ros.configu
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
+import math
 from typing import Any, Mapping
 
-from nidm_ros.configuration import ConfigError, Validated, from_mapping, parse_override, with_overrides
+from nidm_ros.configuration import ConfigError, from_mapping, parse_override, Validated, with_overrides
 
 MAIN_LANE = 0
 """Lane index of the main road."""

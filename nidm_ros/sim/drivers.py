@@ -20,7 +20,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nidm_ros.sim.config import DRIVER_PARAMETERS, IDM_PARAMETERS, DriverConfig, SimConfig
+from nidm_ros.sim.config import DRIVER_PARAMETERS, DriverConfig, IDM_PARAMETERS, SimConfig
 from nidm_ros.sim.idm import idm_acceleration
 
 BETA_SHAPE_FLOOR = 1e-3
@@ -32,9 +32,11 @@ MAX_SPAWN_TRIES = 100
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def beta_shapes(psi: float, precision: float) -> tuple[float, float]:
     """
-    The shapes (a, b) = (max(φψ, BETA_SHAPE_FLOOR), max(φ(1−ψ), BETA_SHAPE_FLOOR)) of the Beta
-    distribution ψ̃ ~ Beta(a, b) that each parameter of a driver of aggressiveness ψ draws from
-    (φ, the prior's precision) [-].
+    Return the shapes (a, b) of the Beta distribution that a driver's parameters draw from [-].
+
+    (a, b) = (max(φψ, BETA_SHAPE_FLOOR), max(φ(1−ψ), BETA_SHAPE_FLOOR)) of the Beta distribution
+    ψ̃ ~ Beta(a, b) that each parameter of a driver of aggressiveness ψ draws from (φ, the prior's
+    precision).
     """
     return max(precision * psi, BETA_SHAPE_FLOOR), max(precision * (1.0 - psi), BETA_SHAPE_FLOOR)
 
@@ -146,8 +148,8 @@ def spawn_episode(rng: np.random.Generator, config: SimConfig) -> dict[str, NDAr
 
     The lead starts at lead_position and the others follow at equal spacing (never closer to the
     vehicle ahead than their minimum gap); a vehicle whose initial IDM demand towards its leader
-    is harsher than −b_max is moved back, as in the authors' simulator. Ramp vehicles start on the ramp's approach, accepted only if they can
-    stop comfortably (above b_safe) before the ramp's end.
+    is harsher than −b_max is moved back, as in the authors' simulator. Ramp vehicles start on the
+    ramp's approach, accepted only if they can stop comfortably (above b_safe) before the ramp's end.
 
     :return: per-vehicle arrays (n,) of position, speed, lane flags and every driver parameter.
     """
@@ -193,7 +195,8 @@ def spawn_episode(rng: np.random.Generator, config: SimConfig) -> dict[str, NDAr
         for _ in range(MAX_SPAWN_TRIES):
             x, v = float(rng.uniform(low, high)), draw_speed(k)
             # the ramp's end acts as a stationary obstacle of zero length
-            lead_x, lead_v = (road.ramp_end + 0.5 * sc.vehicle_length, 0.0) if r == 0 else (position[k - 1], speed[k - 1])
+            lead_x, lead_v = ((road.ramp_end + 0.5 * sc.vehicle_length, 0.0) if r == 0
+                              else (position[k - 1], speed[k - 1]))
             if demand(k, lead_x, lead_v, x, v) >= params['safe_braking'][k]:
                 break
         else:

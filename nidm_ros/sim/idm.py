@@ -110,4 +110,5 @@ def equilibrium_gap(speed: ArrayLike, desired_speed: ArrayLike, time_headway: Ar
     :return: the gap [m].
     """
     speed = np.asarray(speed, dtype=np.float64)
+    min_gap, time_headway, desired_speed = np.asarray(min_gap), np.asarray(time_headway), np.asarray(desired_speed)
     return (min_gap + time_headway * speed) / np.sqrt(1.0 - (speed / desired_speed) ** ACCEL_EXPONENT)

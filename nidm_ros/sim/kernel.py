@@ -1,6 +1,7 @@
 """
-The world's step, compiled once: every phase of the ramp-merge world written per vehicle as
-scalar code (numba), driven over (worlds, vehicles).
+The world's step, compiled once.
+
+Every phase of the ramp-merge world is written per vehicle as scalar code (numba), driven over (worlds, vehicles).
 
 A step reads one snapshot and proceeds in phases:
   1. neighbours: leader and follower in each lane, and the merger of each main-road driver;
@@ -66,7 +67,7 @@ class Road(NamedTuple):
 
     @staticmethod
     def of(config: SimConfig) -> 'Road':
-        """The kernel's road of a configuration."""
+        """Return the kernel's road of a configuration."""
         road = config.road
         return Road(float(road.dt), float(road.ramp_start), float(road.ramp_end), float(road.main_center),
                     float(road.lane_boundary), float(config.scenario.lateral_speed),
@@ -134,7 +135,7 @@ def decision_blocks(shape: tuple[int, int]) -> tuple[NDArray[np.float64], NDArra
 
 @numba.njit(cache=True, error_model='numpy')
 def decisions_of(floats: NDArray, flags: NDArray, indices: NDArray) -> Decisions:
-    """The Decisions as named views of the three blocks."""
+    """Return the Decisions as named views of the three blocks."""
     return Decisions(floats[0], floats[1], flags[0], flags[1], flags[2], indices[0], indices[1], flags[3], floats[2],
                      floats[3])
 
@@ -220,7 +221,7 @@ def find_neighbours_all(traffic: Traffic, ramp_end: float, out: NDArray) -> None
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def follow(p: NDArray, i: int, j: int, x: NDArray, v: NDArray, length: NDArray) -> float:
-    """The IDM demand of vehicle i of one world (its parameters p[i]) towards vehicle j; j < 0: free road."""
+    """Return the IDM demand of vehicle i of one world (its parameters p[i]) towards vehicle j; j < 0: free road."""
     if j < 0:
         return idm_scalar(v[i], math.inf, 0.0, p[i, DESIRED_SPEED], p[i, TIME_HEADWAY], p[i, MIN_GAP],
                           p[i, MAX_ACCEL], p[i, MAX_DECEL])
@@ -231,7 +232,7 @@ def follow(p: NDArray, i: int, j: int, x: NDArray, v: NDArray, length: NDArray) 
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def towards_ramp_end(p: NDArray, i: int, x: NDArray, v: NDArray, length: NDArray, ramp_end: float) -> float:
-    """The IDM demand of vehicle i towards the ramp's end, a standing obstacle of zero length."""
+    """Return the IDM demand of vehicle i towards the ramp's end, a standing obstacle of zero length."""
     return idm_scalar(v[i], ramp_end - x[i] - 0.5 * length[i], v[i], p[i, DESIRED_SPEED], p[i, TIME_HEADWAY],
                       p[i, MIN_GAP], p[i, MAX_ACCEL], p[i, MAX_DECEL])
 
@@ -318,7 +319,7 @@ def mobil_decides(traffic: Traffic, w: int, i: int, neighbours: NDArray, road: R
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def applied_acceleration(demand: float, speed: float, road: Road) -> float:
-    """The demand within the braking limit, raised to −v/Δt where it would reverse the car [m/s²]."""
+    """Return the demand within the braking limit, raised to −v/Δt where it would reverse the car [m/s²]."""
     accel = max(demand, -road.braking_limit)
     if speed + accel * road.dt < 0.0:
         accel = -speed / road.dt
@@ -328,8 +329,9 @@ def applied_acceleration(demand: float, speed: float, road: Road) -> float:
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def mark_overlaps(x: NDArray, y: NDArray, length: NDArray, exists: NDArray, width: float, out: NDArray) -> None:
     """
-    Set out[i] for every existing vehicle whose rectangular footprint (its length × width) overlaps
-    another existing vehicle's (each pair looked at once); out[i] is left as it is elsewhere.
+    Set out[i] for every existing vehicle whose footprint (length × width) overlaps another existing vehicle's.
+
+    Each pair is looked at once; out[i] is left as it is elsewhere.
     """
     n = x.shape[0]
     for i in range(n):
@@ -353,8 +355,9 @@ def footprints_overlap_rows(x: NDArray, y: NDArray, length: NDArray, exists: NDA
 @numba.njit(cache=True, error_model='numpy')
 def mark_collisions(traffic: Traffic, w: int, road: Road, out: NDArray) -> None:
     """
-    Phase 8 for world w: out (V,) whether each vehicle's footprint overlaps another's, or it is in
-    the ramp lane past the ramp's end.
+    Run phase 8 for world w: mark the vehicles that collide in out (V,).
+
+    A vehicle collides when its footprint overlaps another's, or it is in the ramp lane past the ramp's end.
     """
     x, length, lane, exists = traffic.position[w], traffic.length[w], traffic.lane[w], traffic.exists[w]
     for i in range(x.shape[0]):
@@ -371,7 +374,8 @@ def advance(traffic: Traffic, w: int, neighbours: NDArray, road: Road, merge_ove
     :param merge_override: (V,) MOBIL_DECIDES, or 0/1 to replace MOBIL's decision (a replay).
     """
     x, v, lateral = traffic.position[w], traffic.speed[w], traffic.lateral[w]
-    lane, merge_state, exists, attended = traffic.lane[w], traffic.merge_state[w], traffic.exists[w], traffic.attended[w]
+    lane, merge_state = traffic.lane[w], traffic.merge_state[w]
+    exists, attended = traffic.exists[w], traffic.attended[w]
     decisions, demands, accels, attention = out.merge_decision[w], out.demand[w], out.accel[w], out.attention[w]
     mergers = neighbours[w, :, MERGER]
     n = x.shape[0]

@@ -64,14 +64,14 @@ def _follow(vehicles: list[dict], i: int, j: int) -> float:
 
 
 def _ramp_demand(vehicles: list[dict], i: int, leader: int, road: RoadConfig) -> float:
-    """An on-ramp driver's demand: towards its leader on the ramp, and never beyond the ramp's end [m/s²]."""
+    """Return an on-ramp driver's demand: towards its leader on the ramp, and never beyond the ramp's end [m/s²]."""
     me = vehicles[i]
     end_gap = road.ramp_end - me['position'] - 0.5 * me['length']
     return min(_follow(vehicles, i, leader), _idm(me, me['speed'], end_gap, me['speed']))
 
 
 def _nearest(vehicles: list[dict], i: int, lane: int, ahead: bool) -> int:
-    """The vehicle nearest to vehicle i in `lane`, ahead of it or behind it (NO_VEHICLE: none)."""
+    """Return the vehicle nearest to vehicle i in `lane`, ahead of it or behind it (NO_VEHICLE: none)."""
     best, best_d = NO_VEHICLE, math.inf
     for j in range(len(vehicles)):
         if j == i or vehicles[j]['lane'] != lane:
@@ -93,8 +93,10 @@ def _neighbours(vehicles: list[dict], i: int) -> dict:
 
 def _merger(vehicles: list[dict], i: int, leader_main: int, x_leader: float, ramp_end: float) -> int:
     """
-    A main-road driver's merger: among the merge-side vehicles not beyond its leader, the nearest one
-    moving over ahead, else the nearest ahead, else the nearest behind (while before the ramp's end).
+    Return a main-road driver's merger.
+
+    Among the merge-side vehicles not beyond its leader: the nearest one moving over ahead, else the
+    nearest ahead, else the nearest behind (while before the ramp's end).
     """
     me = vehicles[i]
     merging, ahead, behind = [], [], []  # (distance, index)
@@ -134,7 +136,7 @@ def _main_road_decision(vehicles: list[dict], i: int, rec: dict, config: SimConf
 
 
 def _ramp_decision(vehicles: list[dict], i: int, rec: dict, road: RoadConfig) -> None:
-    """An on-ramp (or merging) driver's acceleration, and its demand in the ramp lane alone (into `rec`)."""
+    """Record an on-ramp (or merging) driver's acceleration, and its demand in the ramp lane alone (into `rec`)."""
     accel = rec['accel_ramp'] = _ramp_demand(vehicles, i, rec['leader_ramp'], road)
     if vehicles[i]['merge_state'] == MERGING:
         accel = min(accel, _follow(vehicles, i, rec['leader_main']))
@@ -142,7 +144,7 @@ def _ramp_decision(vehicles: list[dict], i: int, rec: dict, road: RoadConfig) ->
 
 
 def _mobil(vehicles: list[dict], records: list[dict], i: int, road: RoadConfig) -> bool:
-    """MOBIL's decision of on-ramp driver i: safe for the new follower and itself, and worth it."""
+    """Return MOBIL's decision of on-ramp driver i: safe for the new follower and itself, and worth it."""
     me, rec = vehicles[i], records[i]
     after = _follow(vehicles, i, rec['leader_main'])
     n_, o_ = rec['follower_main'], rec['follower_ramp']
@@ -157,8 +159,10 @@ def _mobil(vehicles: list[dict], records: list[dict], i: int, road: RoadConfig) 
 
 def _integrate(me: dict, rec: dict, config: SimConfig) -> dict:
     """
-    The vehicle after the step: its acceleration within the braking limit and the stop rule (into
-    `rec`), the motion over dt, and the merge moving it over at the lateral speed.
+    Return the vehicle after the step.
+
+    Its acceleration within the braking limit and the stop rule (into `rec`), the motion over dt,
+    and the merge moving it over at the lateral speed.
     """
     road, dt = config.road, config.road.dt
     a = max(rec['accel'], -config.vehicles.braking_limit)  # nobody brakes harder than the limit
@@ -189,7 +193,7 @@ def _collides(moved: list[dict], i: int, config: SimConfig) -> bool:
 
 
 def vehicles_of(state, drivers, episode: int) -> list[dict]:
-    """The vehicles of one episode of a batched state, as reference_step takes them."""
+    """Return the vehicles of one episode of a batched state, as reference_step takes them."""
     out = []
     for v in range(int(drivers.exists[episode].sum())):
         row = {name: float(getattr(state, name)[episode, v]) for name in ('position', 'speed', 'lateral')}

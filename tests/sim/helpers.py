@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from nidm_ros.sim import Drivers, SimConfig, initial_state
+from nidm_ros.sim import Drivers, initial_state, SimConfig
 
-DEFAULT_DRIVER = dict(aggressiveness=0.5, desired_speed=20.0, time_headway=1.5, min_gap=2.0, max_accel=2.0,
-                      max_decel=3.0, politeness=0.5, safe_braking=-4.0, accel_threshold=0.1)
+DEFAULT_DRIVER = {'aggressiveness': 0.5, 'desired_speed': 20.0, 'time_headway': 1.5, 'min_gap': 2.0,
+                  'max_accel': 2.0, 'max_decel': 3.0, 'politeness': 0.5, 'safe_braking': -4.0, 'accel_threshold': 0.1}
 
 
 def make_world(positions, speeds, on_ramp=None, config=SimConfig(), **params):

@@ -3,8 +3,14 @@
 import numpy as np
 
 from nidm_ros.sim import SimConfig
-from nidm_ros.sim.drivers import (BETA_SHAPE_FLOOR, beta_shape_arrays, beta_shapes, parameter_value, parameter_values,
-                                  sample_driver_parameters)
+from nidm_ros.sim.drivers import (
+    beta_shape_arrays,
+    BETA_SHAPE_FLOOR,
+    beta_shapes,
+    parameter_value,
+    parameter_values,
+    sample_driver_parameters,
+)
 
 PRECISION = SimConfig().drivers.precision
 

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from nidm_ros.sim import desired_gap, equilibrium_gap, idm_acceleration, simulate, SimConfig, step
+from nidm_ros.sim import desired_gap, equilibrium_gap, idm_acceleration, SimConfig, simulate, step
 from tests.sim.helpers import make_world
 
-PARAMS = dict(desired_speed=20.0, time_headway=1.5, min_gap=2.0, max_accel=2.0, max_decel=3.0)
+PARAMS = {'desired_speed': 20.0, 'time_headway': 1.5, 'min_gap': 2.0, 'max_accel': 2.0, 'max_decel': 3.0}
 
 
 def test_desired_gap_matches_hand_computed_value():

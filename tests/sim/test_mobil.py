@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from nidm_ros.sim import MERGING, SimConfig, mobil_decision, step
+from nidm_ros.sim import MERGING, mobil_decision, SimConfig, step
 from tests.sim.helpers import make_world
 
 
@@ -22,9 +22,9 @@ def test_mobil_merges_when_safe_and_worth_it():
 
 
 def test_politeness_weighs_the_followers_loss():
-    kwargs = dict(merger_accel=0.0, merger_accel_after=0.5, new_follower_accel=0.0,
-                  new_follower_accel_after=-1.0, old_follower_accel=0.0, old_follower_accel_after=0.0,
-                  safe_braking=-4.0, accel_threshold=0.1)
+    kwargs = {'merger_accel': 0.0, 'merger_accel_after': 0.5, 'new_follower_accel': 0.0,
+              'new_follower_accel_after': -1.0, 'old_follower_accel': 0.0, 'old_follower_accel_after': 0.0,
+              'safe_braking': -4.0, 'accel_threshold': 0.1}
     assert mobil_decision(politeness=0.0, **kwargs)
     assert not mobil_decision(politeness=1.0, **kwargs)
 

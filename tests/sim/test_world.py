@@ -68,7 +68,7 @@ def test_several_ramp_vehicles_by_configuration():
 
 def test_with_two_ramp_cars_the_one_moving_over_ahead_is_the_merger():
     # vehicle 0 leads far ahead, 1 is the main-road driver, 2 is merging 30 m ahead of it, 3 waits 5 m ahead
-    from nidm_ros.sim import MERGING, find_neighbours
+    from nidm_ros.sim import find_neighbours, MERGING
     from tests.sim.helpers import make_world
     state, drivers = make_world([400.0, 200.0, 230.0, 205.0], [20.0, 20.0, 8.0, 8.0],
                                 on_ramp=[False, False, True, True])
