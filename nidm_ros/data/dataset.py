@@ -12,22 +12,31 @@ refuse a dataset it does not understand.
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass, field
 import json
 import os
+from pathlib import Path
 import secrets
 import time
-import zipfile
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
+import zipfile
 
 import numpy as np
 from numpy.typing import NDArray
 
 from nidm_ros import __version__
-from nidm_ros.data.features import (CH, FEATURES, LEADER_FEATURES, MERGER_FEATURES, N_FEATURES,
-                                    SCALED_FEATURES, TRACK_CHANNELS, episode_tracks, scene_features)
 from nidm_ros.configuration import Validated
+from nidm_ros.data.features import (
+    CH,
+    episode_tracks,
+    FEATURES,
+    LEADER_FEATURES,
+    MERGER_FEATURES,
+    N_FEATURES,
+    SCALED_FEATURES,
+    scene_features,
+    TRACK_CHANNELS,
+)
 from nidm_ros.errors import InputError
 from nidm_ros.sim.config import ConfigError, SimConfig
 from nidm_ros.worlds import check_world, describe, simulate
@@ -124,8 +133,9 @@ class Dataset:
 
     def save(self, path: str | Path) -> Path:
         """
-        Write the dataset to exactly `path` (one .npz file with its metadata), atomically: a
-        partly written file never replaces a good one.
+        Write the dataset to exactly `path` (one .npz file with its metadata), atomically.
+
+        A partly written file never replaces a good one.
 
         :raises OSError: when the folder cannot be made or the file cannot be written.
         """

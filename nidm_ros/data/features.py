@@ -10,7 +10,7 @@ the closed-loop evaluation and the predictor node compute the very same numbers.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import EpisodeLog
-from nidm_ros.sim.world import MERGING, NO_VEHICLE, Neighbours, TrafficState, gather
+from nidm_ros.sim.world import gather, MERGING, Neighbours, NO_VEHICLE, TrafficState
 
 if TYPE_CHECKING:  # the dataset module imports this one
     from nidm_ros.data.dataset import Scaler
@@ -169,7 +169,7 @@ def state_channels(state: TrafficState, drivers: Drivers, neighbours: Neighbours
         exists = index != NO_VEHICLE
         safe = np.maximum(index, 0)
 
-        def at(values):
+        def at(values, exists=exists, safe=safe):  # bound now: called in this iteration only
             return np.where(exists, gather(values, safe), 0.0)
 
         out[..., CH[f'{role}_exists']] = exists

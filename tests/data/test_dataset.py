@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from nidm_ros.data.dataset import Dataset, DatasetConfig, DatasetError, build_dataset, fit_scaler
+from nidm_ros.data.dataset import build_dataset, Dataset, DatasetConfig, DatasetError, fit_scaler
 from nidm_ros.data.features import CH, FEATURE_NAMES, scene_features
 
 
@@ -84,7 +84,7 @@ def test_loading_refuses_other_formats(small, tmp_path):
 
 def test_live_state_channels_equal_the_logged_track_channels():
     from nidm_ros.data.features import episode_tracks, state_channels
-    from nidm_ros.sim import SimConfig, find_neighbours, simulate, spawn, step
+    from nidm_ros.sim import find_neighbours, SimConfig, simulate, spawn, step
     config = SimConfig()
     log = simulate(config, seed=4, episodes=3, steps=60)
     tracks, info = episode_tracks(log, config)
