@@ -19,21 +19,22 @@ overlap.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
+import torch
 
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import N_FEATURES, TRACK_CHANNELS
 from nidm_ros.learning.policy import DriverPolicy
 from nidm_ros.learning.scene import observable
 from nidm_ros.prediction import kernel
-from nidm_ros.prediction.kernel import AUTHORS_COLLISION_DISTANCE, MOBIL_DECIDES, FeatureScale, Rows, Scripts
+from nidm_ros.prediction.kernel import AUTHORS_COLLISION_DISTANCE, FeatureScale, MOBIL_DECIDES, Rows, Scripts
 from nidm_ros.sim import kernel as world_kernel
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.sim.drivers import Drivers
-from nidm_ros.sim.world import TrafficState, neighbour_array
+from nidm_ros.sim.world import neighbour_array, TrafficState
 
 __all__ = ['AUTHORS_COLLISION_DISTANCE', 'JointRollout', 'Scripts', 'feature_scale', 'joint_rollout', 'no_scripts',
            'warm_up']
@@ -94,7 +95,7 @@ def no_scripts(horizon: int, vehicles: int) -> Scripts:
 
 
 def feature_scale(scaler: Scaler | None, sim_config: SimConfig) -> FeatureScale:
-    """The kernel's standardization of a dataset scaler (None: the raw features, for policies that read none)."""
+    """Return the kernel's standardization of a dataset scaler (None: the raw features, for policies that read none)."""
     if scaler is None:
         return FeatureScale(np.zeros(N_FEATURES), np.ones(N_FEATURES), np.zeros(N_FEATURES),
                             float(sim_config.road.ramp_end))
@@ -104,16 +105,16 @@ def feature_scale(scaler: Scaler | None, sim_config: SimConfig) -> FeatureScale:
 
 def _per_world(scripts: Scripts, episodes: int, k: int, horizon: int, vehicles: int) -> Scripts:
     """Scripts of (1 or E, ≥ H, V) as the kernel takes them: one row for all worlds, or one per world."""
-    arrays = []
+    arrays: list[NDArray[Any]] = []  # accel, speed, merge
     for values, dtype in ((scripts.accel, np.float64), (scripts.speed, np.float64), (scripts.merge, np.int8)):
-        values = np.asarray(values, dtype=dtype)
-        if values.ndim != 3 or values.shape[0] not in (1, episodes) or values.shape[1] < horizon \
-                or values.shape[2] != vehicles:
-            raise ValueError(f'scripts must be (1 or {episodes}, >= {horizon}, {vehicles}), got {values.shape}')
-        values = values[:, :horizon]
-        if values.shape[0] > 1:
-            values = np.repeat(values, k, axis=0)
-        arrays.append(np.ascontiguousarray(values))
+        array = np.asarray(values, dtype=dtype)
+        if array.ndim != 3 or array.shape[0] not in (1, episodes) or array.shape[1] < horizon \
+                or array.shape[2] != vehicles:
+            raise ValueError(f'scripts must be (1 or {episodes}, >= {horizon}, {vehicles}), got {array.shape}')
+        array = array[:, :horizon]
+        if array.shape[0] > 1:
+            array = np.repeat(array, k, axis=0)
+        arrays.append(np.ascontiguousarray(array))
     return Scripts(*arrays)
 
 
@@ -199,8 +200,9 @@ def _sampled_worlds(state: TrafficState, drivers: Drivers, prev_accel: NDArray[n
                     sim_config: SimConfig, world_parameters: NDArray[np.float64] | None
                     ) -> tuple[world_kernel.Traffic, NDArray[np.int64], NDArray[np.float64]]:
     """
-    The scene's E worlds repeated K times, sample-major, in the kernel's layout: the traffic (E·K, V),
-    its neighbours (E·K, V, 6) and the previous accelerations (E·K, V).
+    Repeat the scene's E worlds K times, sample-major, in the kernel's layout.
+
+    :return: the traffic (E·K, V), its neighbours (E·K, V, 6) and the previous accelerations (E·K, V).
     """
     def repeat(values, dtype):  # (E, ...) -> (E·K, ...) sample-major, C order
         return np.ascontiguousarray(np.repeat(values, k, axis=0), dtype=dtype)
@@ -217,7 +219,7 @@ def _sampled_worlds(state: TrafficState, drivers: Drivers, prev_accel: NDArray[n
 
 
 def _outputs(worlds: int, horizon: int, n_vehicles: int, n_rows: int) -> kernel.Outputs:
-    """The rollout's log, zeroed: (W, H, V) per world and step, (N, H, 2) attention, (W, V) counts."""
+    """Return the rollout's log, zeroed: (W, H, V) per world and step, (N, H, 2) attention, (W, V) counts."""
     shape = (worlds, horizon, n_vehicles)
     return kernel.Outputs(
         position=np.zeros(shape), speed=np.zeros(shape), accel=np.zeros(shape), lateral=np.zeros(shape),
@@ -229,8 +231,9 @@ def _outputs(worlds: int, horizon: int, n_vehicles: int, n_rows: int) -> kernel.
 def _hand_to_world(policy: DriverPolicy, begun, own_parameters, traffic: world_kernel.Traffic,
                    neighbours: NDArray[np.int64], rows: Rows) -> None:
     """
-    Let the world's drivers drive the policy's rows with the policy's parameters (N, 8), and with its
-    sticky yield state where it has one (a row that yields attends to its merger).
+    Let the world's drivers drive the policy's rows with the policy's parameters (N, 8).
+
+    They drive with its sticky yield state where it has one (a row that yields attends to its merger).
     """
     traffic.params[rows.world, rows.slot] = np.asarray(own_parameters, np.float64)
     yielding = policy.world_yielding(begun)
@@ -242,8 +245,9 @@ def _hand_to_world(policy: DriverPolicy, begun, own_parameters, traffic: world_k
 def _step_by_step(policy: DriverPolicy | None, state, traffic, neighbours, road, scripts, prev, rows, scale, out,
                   safety: bool, progress: str | None) -> bool:
     """
-    The rollout one step at a time: the compiled world around `policy.act` in torch (or, without
-    a policy, around nothing: the world's drivers drive the rows).
+    Roll out one step at a time: the compiled world around `policy.act` in torch.
+
+    Without a policy, around nothing: the world's drivers drive the rows.
 
     :return: whether the policy reported attention.
     """
@@ -268,7 +272,8 @@ def _step_by_step(policy: DriverPolicy | None, state, traffic, neighbours, road,
                             prev, out, safety)
             continue
         kernel.policy_inputs(traffic, neighbours, prev, rows, scale, channels, features)
-        action, state = policy.act(state, torch.as_tensor(features, dtype=dtype), torch.as_tensor(channels, dtype=dtype))
+        action, state = policy.act(state, torch.as_tensor(features, dtype=dtype),
+                                   torch.as_tensor(channels, dtype=dtype))
         actions[:] = action.accel.double().numpy()
         if action.attention is None:
             has_attention = False
@@ -281,15 +286,17 @@ def _step_by_step(policy: DriverPolicy | None, state, traffic, neighbours, road,
 
 def warm_up(sim_config: SimConfig | None = None) -> float:
     """
-    Compile the kernels (or load them from numba's cache) by rolling out a tiny scene once with
-    every kind of policy path: a compiled NIDM, an untrained MLP through `act`, and the world's
-    own drivers (the Bayesian filter's included). The kernels depend on the argument types only, so untrained models do.
+    Compile the kernels (or load them from numba's cache) by rolling out a tiny scene once.
+
+    The scene is rolled out with every kind of policy path: a compiled NIDM, an untrained MLP
+    through `act`, and the world's own drivers (the Bayesian filter's included). The kernels depend
+    on the argument types only, so untrained models do.
 
     :return: the seconds it took.
     """
     import time
 
-    from nidm_ros.learning.registry import MODELS, default_config
+    from nidm_ros.learning.registry import default_config, MODELS
     from nidm_ros.sim.episodes import spawn
 
     started = time.perf_counter()

@@ -25,11 +25,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nidm_ros.data.features import CH, FEATURE_NAMES, N_FEATURES, TRACK_CHANNELS
-from nidm_ros.learning.policy import (HEAD_GAUSSIAN, HEAD_IDM_ATTENTION, HEAD_LINEAR, HEAD_MIXTURE, ActionHead,
-                                      StepWeights)
+from nidm_ros.learning.policy import (
+    ActionHead,
+    HEAD_GAUSSIAN,
+    HEAD_IDM_ATTENTION,
+    HEAD_LINEAR,
+    StepWeights,
+)
 from nidm_ros.sim import kernel as world
 from nidm_ros.sim.idm import idm_scalar
-from nidm_ros.sim.kernel import LEADER, MERGER, MERGING, MOBIL_DECIDES, SAFE_BRAKING, Decisions, Road, Traffic
+from nidm_ros.sim.kernel import Decisions, LEADER, MERGER, MERGING, MOBIL_DECIDES, Road, SAFE_BRAKING, Traffic
 
 AUTHORS_COLLISION_DISTANCE = 3.0
 """The authors' collision criterion: centre distance to the leader or a deciding merger ≤ 3 m [m]."""
@@ -108,7 +113,7 @@ class Outputs(NamedTuple):
 
 @numba.njit(cache=True, error_model='numpy')
 def channels_of(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, w: int, i: int, out: NDArray) -> None:
-    """The raw TRACK_CHANNELS of vehicle i of world w (this step's accelerations unknown: 0)."""
+    """Write the raw TRACK_CHANNELS of vehicle i of world w (this step's accelerations unknown: 0)."""
     for c in range(out.shape[0]):
         out[c] = 0.0
     x, v, y, length = traffic.position[w], traffic.speed[w], traffic.lateral[w], traffic.length[w]
@@ -125,7 +130,7 @@ def channels_of(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, w: i
 
 @numba.njit(cache=True, error_model='numpy')
 def features_of(c: NDArray, scale: FeatureScale, out: NDArray) -> None:
-    """The 13 standardized model features of one row of raw channels (scene_features, standardize)."""
+    """Write the 13 standardized model features of one row of raw channels (scene_features, standardize)."""
     has_leader, has_merger = c[_L_EXISTS] > 0.5, c[_M_EXISTS] > 0.5
     out[_F_EGO_PREV] = c[_EGO_PREV]
     out[_F_EGO_V] = c[_EGO_V]
@@ -167,7 +172,7 @@ def policy_inputs(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, ro
 @numba.njit(cache=True, error_model='numpy')
 def begin_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts: Scripts, decisions: Decisions,
                controlled: NDArray, commands: NDArray) -> None:
-    """The simulator's drivers decide for every world; the scripts take over the vehicles they name."""
+    """Let the simulator's drivers decide for every world; the scripts take over the vehicles they name."""
     per_world = scripts.accel.shape[0] > 1
     for w in range(traffic.position.shape[0]):
         world.drive(traffic, w, neighbours, road, decisions)
@@ -187,7 +192,7 @@ def begin_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, script
 def end_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts: Scripts, decisions: Decisions,
              controlled: NDArray, commands: NDArray, rows: Rows, actions: NDArray, prev_accel: NDArray,
              out: Outputs, safety: bool) -> None:
-    """The policy rows take their actions (N,), every world advances, and step t is logged."""
+    """Let the policy rows take their actions (N,), advance every world, and log step t."""
     for r in range(rows.world.shape[0]):
         controlled[rows.world[r], rows.slot[r]] = True
         commands[rows.world[r], rows.slot[r]] = actions[r]
@@ -230,14 +235,14 @@ def end_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts:
 # compiled policies: a step network and a head
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
-def leaky(value: float, slope: float) -> float:
-    """LeakyReLU (slope 0: ReLU)."""
+def leaky(value: np.float32, slope: np.float32) -> np.float32:
+    """Apply LeakyReLU (slope 0: ReLU)."""
     return value if value >= 0.0 else slope * value
 
 
 @numba.njit(cache=True, error_model='numpy')
 def network_outputs(net: StepWeights, chosen: NDArray, features: NDArray) -> NDArray:
-    """The step network for the chosen rows (M,) on their features (M, 13) float32 -> (M, outputs) float32."""
+    """Run the step network for the chosen rows (M,) on their features (M, 13) float32 -> (M, outputs) float32."""
     slope = np.float32(net.slope)
     h1 = np.dot(features, net.w_features)  # (M, hidden)
     for q in range(chosen.shape[0]):
@@ -256,7 +261,7 @@ def network_outputs(net: StepWeights, chosen: NDArray, features: NDArray) -> NDA
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def idm_towards(theta: NDArray, r: int, x: NDArray, v: NDArray, length: NDArray, i: int, j: int, clip: float) -> float:
-    """NIDM's clipped IDM demand of vehicle i towards j with rollout r's θ_IDM (j < 0: free road)."""
+    """Return NIDM's clipped IDM demand of vehicle i towards j with rollout r's θ_IDM (j < 0: free road)."""
     gap = x[j] - x[i] - 0.5 * (length[i] + length[j]) if j >= 0 else math.inf
     approach = v[i] - v[j] if j >= 0 else 0.0
     a = idm_scalar(v[i], gap, approach, theta[r, 0], theta[r, 1], theta[r, 2], theta[r, 3], theta[r, 4])
@@ -268,7 +273,7 @@ def compiled_actions(t: int, traffic: Traffic, neighbours: NDArray, prev_accel: 
                      scale: FeatureScale, net: StepWeights, head: ActionHead, actions: NDArray,
                      attention: NDArray) -> int:
     """
-    The policy's accelerations at step t for every row, from its exported network and head.
+    Write the policy's accelerations at step t for every row, from its exported network and head.
 
     NIDM's head needs the network only for rows whose merger can be followed (elsewhere its
     masked softmax is exactly (1, 0)); the others run it for every row.
@@ -344,12 +349,13 @@ def head_action(t: int, r: int, traffic: Traffic, neighbours: NDArray, rows: Row
     return head.accel_mean + head.accel_std * value
 
 
-@numba.njit(cache=True, error_model='numpy', nogil=True)  # nogil: the predictor's scene callbacks run on while it predicts
+# nogil: the predictor's scene callbacks run on while it predicts
+@numba.njit(cache=True, error_model='numpy', nogil=True)
 def rollout_compiled(traffic: Traffic, neighbours: NDArray, road: Road, scripts: Scripts, prev_accel: NDArray,
                      rows: Rows, scale: FeatureScale, net: StepWeights, head: ActionHead, out: Outputs,
                      safety: bool) -> int:
     """
-    The whole joint rollout in one call: for every step, begin_step, the compiled policy, end_step.
+    Run the whole joint rollout in one call: for every step, begin_step, the compiled policy, end_step.
 
     :return: the row-steps the policy's network ran for.
     """

@@ -1,6 +1,8 @@
 """
-The predictor's input: a scene of observed vehicles and the planner's merge plan, the physical
-limits of both, and the checks that refuse what lies outside them, each with a `Reason` (no rclpy).
+The predictor's input: a scene of observed vehicles and the planner's merge plan (no rclpy).
+
+Also the physical limits of both, and the checks that refuse what lies outside them, each with a
+`Reason`.
 
 `ScenePredictor.update` (nidm_ros.prediction.service) keeps the vehicles `accepted_vehicles`
 accepts; the predictor node checks each plan with `check_plan` and the predictor with
@@ -9,8 +11,8 @@ accepts; the predictor node checks each plan with `check_plan` and the predictor
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,8 +46,10 @@ whose last point is before the scene has ended and is not used."""
 
 class Reason(str):
     """
-    Why an input was refused (or histories were reset): the text, and its kind (the text without
-    its numbers, e.g. 'speed above its limit'), which /diagnostics counts by.
+    Why an input was refused (or histories were reset).
+
+    The text, and its kind (the text without its numbers, e.g. 'speed above its limit'), which
+    /diagnostics counts by.
     """
 
     kind: str
@@ -60,7 +64,7 @@ class Reason(str):
 class VehicleObservation:
     """One vehicle of a scene, SI units (the fields of nidm_msgs/VehicleState)."""
 
-    id: int
+    id: int  # noqa: A003 - named as nidm_msgs/VehicleState's field (ruff allows a dataclass field)
     """>= 0, never reused for another vehicle."""
     lane: int
     position: float
@@ -154,9 +158,10 @@ def vehicle_problem(v: VehicleObservation) -> str:
 
 def check_plan(plan: MergePlan) -> str:
     """
-    '' if a plan is usable in itself, else why not: lengths differ, times not increasing or out of
-    0..MAX_PLAN_DURATION, values non-finite or outside the limits of a vehicle.
-    (ScenePredictor.plan_problem also checks it against the scene.)
+    Return '' if a plan is usable in itself, else why not.
+
+    Why not: lengths differ, times not increasing or out of 0..MAX_PLAN_DURATION, values non-finite
+    or outside the limits of a vehicle. (ScenePredictor.plan_problem also checks it against the scene.)
     """
     n = len(plan.time_from_start)
     if n == 0:
@@ -186,9 +191,11 @@ def check_plan(plan: MergePlan) -> str:
 def accepted_vehicles(vehicles: tuple[VehicleObservation, ...], report: InputReport, max_vehicles: int,
                       ramp_end: float) -> list[VehicleObservation]:
     """
-    The vehicles of a scene that can be used: each refused one goes into `report.rejected` with its
-    reason (a duplicate id, `vehicle_problem`), and beyond `max_vehicles` those farthest from the
-    ramp's end x `ramp_end` [m] are refused.
+    Return the vehicles of a scene that can be used.
+
+    Each refused one goes into `report.rejected` with its reason (a duplicate id,
+    `vehicle_problem`), and beyond `max_vehicles` those farthest from the ramp's end x `ramp_end`
+    [m] are refused.
     """
     counts: dict[int, int] = {}
     for v in vehicles:
@@ -210,9 +217,11 @@ def accepted_vehicles(vehicles: tuple[VehicleObservation, ...], report: InputRep
 
 def plan_problem(plan: MergePlan, scene: Scene | None, vehicle_ids: set[int]) -> str:
     """
-    '' if a plan (already passing check_plan) can condition the prediction of a scene (None: no
-    scene yet) whose accepted vehicles have `vehicle_ids`, else why not: its vehicle is not among
-    them, it ended before the scene (stale), or it starts more than MAX_PLAN_LEAD after it.
+    Return '' if a plan (already passing check_plan) can condition the prediction of a scene.
+
+    The scene (None: no scene yet) has accepted vehicles with `vehicle_ids`. Else say why not: its
+    vehicle is not among them, it ended before the scene (stale), or it starts more than
+    MAX_PLAN_LEAD after it.
     """
     if scene is None:
         return Reason('no scene', 'no scene yet')

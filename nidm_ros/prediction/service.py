@@ -17,28 +17,35 @@ Who is predicted how:
 
 from __future__ import annotations
 
-import math
-import time
 from collections import deque
 from dataclasses import dataclass
+import math
 from pathlib import Path
-from typing import Any
+import time
+from typing import Any, cast
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
+import torch
 
-from nidm_ros.data.dataset import Scaler
-from nidm_ros.data.features import TRACK_CHANNELS, scene_features, standardize, state_channels
-from nidm_ros.learning.policy import DriverPolicy
-from nidm_ros.prediction.joint import Scripts, joint_rollout, no_scripts, warm_up
-from nidm_ros.prediction.kernel import MOBIL_DECIDES
-from nidm_ros.prediction.scene import (InputReport, MergePlan, Reason, Scene, VehicleObservation, accepted_vehicles,
-                                       plan_problem)
 from nidm_ros.configuration import ConfigError, Validated
+from nidm_ros.data.dataset import Scaler
+from nidm_ros.data.features import scene_features, standardize, state_channels, TRACK_CHANNELS
+from nidm_ros.learning.policy import DriverPolicy
+from nidm_ros.prediction.joint import joint_rollout, no_scripts, Scripts, warm_up
+from nidm_ros.prediction.kernel import MOBIL_DECIDES
+from nidm_ros.prediction.scene import (
+    accepted_vehicles,
+    InputReport,
+    MergePlan,
+    plan_problem,
+    Reason,
+    Scene,
+    VehicleObservation,
+)
 from nidm_ros.sim.config import DRIVER_PARAMETERS, MAIN_LANE, RAMP_LANE, SimConfig
 from nidm_ros.sim.drivers import Drivers, sample_driver_parameters
-from nidm_ros.sim.world import KEEP_LANE, MERGING, NO_VEHICLE, TrafficState, find_neighbours
+from nidm_ros.sim.world import find_neighbours, KEEP_LANE, MERGING, NO_VEHICLE, TrafficState
 
 METHOD_MODEL, METHOD_PLAN, METHOD_CONSTANT_SPEED, METHOD_SIMULATOR = 0, 1, 2, 4
 """How a vehicle was predicted (the VehiclePrediction.METHOD_* values)."""
@@ -97,8 +104,8 @@ class PredictorConfig(Validated):
         values = self.samples * self.horizon_steps * self.max_vehicles
         if values > MAX_PREDICTED_VALUES:
             raise ConfigError(f'predictor: samples x horizon_steps x max_vehicles = {self.samples} x '
-                             f'{self.horizon_steps} x {self.max_vehicles} = {values} exceeds '
-                             f'{MAX_PREDICTED_VALUES} (one prediction must fit in memory and in one message)')
+                              f'{self.horizon_steps} x {self.max_vehicles} = {values} exceeds '
+                              f'{MAX_PREDICTED_VALUES} (one prediction must fit in memory and in one message)')
         if self.seed < 0:
             raise ConfigError(f'predictor: seed must be >= 0, got {self.seed}')
         if not self.model and not self.checkpoint:
@@ -221,7 +228,7 @@ class ScenePredictor:
         return report
 
     def _world(self, vehicles: list[VehicleObservation]) -> tuple[TrafficState, Drivers]:
-        """The scene as a one-episode simulator state, with mid-range drivers for what it drives."""
+        """Return the scene as a one-episode simulator state, with mid-range drivers for what it drives."""
         n = len(vehicles)
 
         def arr(name, dtype=np.float64):
@@ -249,8 +256,9 @@ class ScenePredictor:
 
     def prepare(self, plan: MergePlan | None = None) -> 'PreparedScene':
         """
-        The last accepted scene as the joint rollout takes it: who is predicted how, the histories
-        and the scripts (the lead's constant speed, the plan's speeds and merge).
+        Return the last accepted scene as the joint rollout takes it.
+
+        Who is predicted how, the histories and the scripts (the lead's constant speed, the plan's speeds and merge).
         """
         scene = self._last
         if scene is None:
@@ -260,6 +268,7 @@ class ScenePredictor:
             return PreparedScene(scene, [], None, None, None, np.zeros((1, 0), bool), np.zeros(0, bool), -1,
                                  np.zeros((0, self.history_steps, len(TRACK_CHANNELS))), np.zeros((1, 0)),
                                  no_scripts(self.config.horizon_steps, 0))
+        assert self._last_world is not None  # set with every scene that has accepted vehicles
         state, drivers, neighbours = self._last_world
         has_leader = neighbours.leader[0] != NO_VEHICLE
         lane, merge_state = state.lane[0], state.merge_state[0]
@@ -277,8 +286,8 @@ class ScenePredictor:
             if driven.any() else np.zeros((0, self.history_steps, len(TRACK_CHANNELS)))
         scripts = no_scripts(horizon, len(vehicles))  # (1, H, V) each
         scripts.accel[0, :, lead] = 0.0  # the frontmost main-road car keeps its speed
-        plan_speed = self._plan_speeds(plan, scene, horizon) if planned >= 0 else None
-        if plan_speed is not None:
+        plan_speed = self._plan_speeds(plan, scene, horizon) if plan is not None and planned >= 0 else None
+        if plan is not None and plan_speed is not None:  # planned >= 0 only with a plan
             scripts.speed[0, :, planned] = plan_speed
             if plan.lateral.size and float(np.max(plan.lateral)) > vehicles[planned].lateral + 0.1:
                 scripts.merge[0, 0, planned] = 1  # a plan whose lateral position rises starts the merge at once
@@ -286,17 +295,15 @@ class ScenePredictor:
                              np.array([[v.accel for v in vehicles]]), scripts)
 
     def plan_problem(self, plan: MergePlan) -> str:
-        """
-        '' if a plan (already passing check_plan) can condition the prediction of the last scene,
-        else why not (`scene.plan_problem`).
-        """
+        """Return '' if a plan (passing check_plan) can condition the last scene, else why not (scene.plan_problem)."""
         return plan_problem(plan, self._last, {v.id for v in self._last_valid})
 
-    def publishable(self, forecast: Forecast) -> tuple[Forecast, dict[int, str]]:
+    def publishable(self, forecast: Forecast) -> tuple[Forecast, dict[int, Reason]]:
         """
-        The forecast as it may be published: each vehicle carries its scene state (point 0 of its
-        paths), and a vehicle whose prediction holds a non-finite number, or one that a float32
-        field of the message cannot hold (|x| > 3.4e38), is left out.
+        Return the forecast as it may be published.
+
+        Each vehicle carries its scene state (point 0 of its paths), and a vehicle whose prediction holds a
+        non-finite number, or one that a float32 field of the message cannot hold (|x| > 3.4e38), is left out.
 
         :return: the forecast (vehicles filtered, in place) and vehicle id -> why it was left out.
         """
@@ -319,8 +326,9 @@ class ScenePredictor:
 
     def warm_up(self) -> float:
         """
-        Run tiny rollouts so that the first real prediction is not slowed by compiling the
-        kernels (or loading them from numba's cache); the histories and the last scene are untouched.
+        Compile the kernels (or load them from numba's cache) on tiny rollouts before the first real prediction.
+
+        The histories and the last scene are untouched.
 
         :return: the seconds it took.
         """
@@ -337,7 +345,7 @@ class ScenePredictor:
         return [v.id for v in self._last_valid if len(self._history.get(v.id, ())) < self.history_steps]
 
     def _plan_speeds(self, plan: MergePlan, scene: Scene, horizon: int) -> NDArray[np.float64]:
-        """The plan's speed at the end of each predicted step, held at its last value after its end."""
+        """Return the plan's speed at the end of each predicted step, held at its last value after its end."""
         times = scene.stamp + self.sim_config.road.dt * np.arange(1, horizon + 1) - plan.stamp
         return np.interp(times, plan.time_from_start, plan.speed)
 
@@ -370,9 +378,10 @@ class PreparedScene:
 def predict_prepared(predictors: list[ScenePredictor], prepared: list[PreparedScene],
                      generator: torch.Generator | None = None, started: float | None = None) -> list[Forecast]:
     """
-    Predict several prepared scenes in one joint rollout (they do not interact: each is an episode
-    of the batch, padded to the largest); one forecast per scene. Every predictor must hold the
-    same model, world and settings (the first one's are used).
+    Predict several prepared scenes in one joint rollout; one forecast per scene.
+
+    The scenes do not interact: each is an episode of the batch, padded to the largest. Every predictor
+    must hold the same model, world and settings (the first one's are used).
 
     :raise ModelOutputError: when the model gives a non-finite acceleration in any scene.
     """
@@ -380,7 +389,8 @@ def predict_prepared(predictors: list[ScenePredictor], prepared: list[PreparedSc
     first = predictors[0]
     k, horizon, dt = first.config.samples, first.config.horizon_steps, first.sim_config.road.dt
     busy = [i for i, p in enumerate(prepared) if p.vehicles and p.driven.any()]
-    joint, offsets = None, {}
+    joint = None
+    offsets: dict[int, tuple[int | None, int]] = {}  # scene -> (its episode in the joint rollout, its first row)
     if busy:
         width = max(len(prepared[i].vehicles) for i in busy)
         parts = [prepared[i] for i in busy]
@@ -394,12 +404,14 @@ def predict_prepared(predictors: list[ScenePredictor], prepared: list[PreparedSc
                 out[e, ..., :np.shape(values)[-1]] = values[0]
             return out
 
-        state = TrafficState(**{name: stacked([getattr(p.state, name) for p in parts], 0)
-                                for name in ('position', 'speed', 'lateral', 'lane', 'merge_state')},
-                             attended=stacked([p.state.attended for p in parts], NO_VEHICLE))
+        states = cast(list[TrafficState], [p.state for p in parts])  # a scene with vehicles has its world
+        driver_sets = cast(list[Drivers], [p.drivers for p in parts])
+        columns: dict[str, Any] = {name: stacked([getattr(s, name) for s in states], 0)  # TrafficState's arrays
+                                   for name in ('position', 'speed', 'lateral', 'lane', 'merge_state')}
+        state = TrafficState(**columns, attended=stacked([s.attended for s in states], NO_VEHICLE))
         drivers = Drivers(**{name: stacked(values, False if values[0].dtype == bool else 1.0)
-                             for name, values in ((n, [getattr(p.drivers, n) for p in parts])
-                                                  for n in parts[0].drivers.as_arrays())})
+                             for name, values in ((n, [getattr(d, n) for d in driver_sets])
+                                                  for n in driver_sets[0].as_arrays())})
         driven = stacked([p.driven for p in parts], False)
         scripts = Scripts(*[stacked([getattr(p.scripts, f) for p in parts], fill)
                             for f, fill in (('accel', np.nan), ('speed', np.nan), ('merge', MOBIL_DECIDES))])

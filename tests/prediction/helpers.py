@@ -5,14 +5,14 @@ from __future__ import annotations
 from nidm_ros.prediction.scene import Scene, VehicleObservation
 
 
-def vehicle(id, position, speed=15.0, lane=0, lateral=5.625, accel=0.0, merge_state=0, length=5.0):
+def vehicle(vehicle_id, position, speed=15.0, lane=0, lateral=5.625, accel=0.0, merge_state=0, length=5.0):
     """One observed vehicle, on the main road unless told otherwise."""
-    return VehicleObservation(id=id, lane=lane, position=position, lateral=lateral, speed=speed, accel=accel,
+    return VehicleObservation(id=vehicle_id, lane=lane, position=position, lateral=lateral, speed=speed, accel=accel,
                               length=length, merge_state=merge_state)
 
 
 def scene(step, vehicles, episode=0, stamp=None):
-    """A scene at 10 Hz."""
+    """Return a scene at 10 Hz."""
     return Scene(stamp=0.1 * step if stamp is None else stamp, episode=episode, step=step, step_duration=0.1,
                  vehicles=tuple(vehicles))
 
@@ -27,7 +27,8 @@ def simulated_scenes(vehicles, count, seed=0):
     """`count` scenes of one simulated episode of `vehicles` vehicles (the last one on the ramp), at 10 Hz."""
     import numpy as np
 
-    from nidm_ros.sim import SimConfig, spawn, step as world_step
+    from nidm_ros.sim import SimConfig, spawn
+    from nidm_ros.sim import step as world_step
     from nidm_ros.sim.config import with_overrides
 
     config = with_overrides(SimConfig(), {'scenario.vehicle_counts': [vehicles], 'scenario.steps': 200})

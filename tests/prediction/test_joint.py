@@ -16,7 +16,7 @@ from nidm_ros.prediction.scene import MergePlan
 from nidm_ros.prediction.service import ModelOutputError, PredictorConfig, ScenePredictor
 from nidm_ros.sim import DRIVER_PARAMETERS, SimConfig, spawn, step
 from nidm_ros.sim.config import MAIN_LANE, with_overrides
-from nidm_ros.sim.world import MERGING, NO_VEHICLE, find_neighbours, neighbour_array, traffic_of
+from nidm_ros.sim.world import find_neighbours, MERGING, neighbour_array, NO_VEHICLE, traffic_of
 from tests.prediction.helpers import scene, traffic, vehicle
 
 HORIZON = 40
@@ -29,7 +29,7 @@ def shipped():
 
 
 def traffic_at(steps: int, episodes: int = 8, seed: int = 3):
-    """A batch of simulated episodes after `steps` steps: config, state, drivers, previous accelerations."""
+    """Return a batch of simulated episodes after `steps` steps: config, state, drivers, previous accelerations."""
     config = with_overrides(SimConfig(), {'scenario.steps': steps + HORIZON + 1})
     state, drivers = spawn(config, seed, list(range(episodes)))
     prev = np.zeros(state.position.shape)
@@ -40,7 +40,7 @@ def traffic_at(steps: int, episodes: int = 8, seed: int = 3):
 
 
 def followers(state, drivers, config):
-    """The main-road drivers with a leader: whom the models drive."""
+    """Return the main-road drivers with a leader: whom the models drive."""
     neighbours = find_neighbours(state, drivers, config)
     return (state.lane == MAIN_LANE) & drivers.exists & (neighbours.leader != NO_VEHICLE)
 

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from nidm_ros.prediction.scene import InputReport, MergePlan, accepted_vehicles, plan_problem
+from nidm_ros.prediction.scene import accepted_vehicles, InputReport, MergePlan, plan_problem
 from nidm_ros.sim import SimConfig
 from tests.prediction.helpers import scene, traffic, vehicle
 

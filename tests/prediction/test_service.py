@@ -6,13 +6,19 @@ import numpy as np
 import pytest
 import torch
 
-from nidm_ros.data.dataset import DatasetConfig, build_dataset
+from nidm_ros.data.dataset import build_dataset, DatasetConfig
 from nidm_ros.data.features import CH
 from nidm_ros.learning.policy import Action, DriverPolicy
-from nidm_ros.prediction.scene import MergePlan, Scene, VehicleObservation, check_plan
-from nidm_ros.prediction.service import (METHOD_CONSTANT_SPEED, METHOD_MODEL, METHOD_PLAN, METHOD_SIMULATOR,
-                                         PredictorConfig, ScenePredictor)
-from nidm_ros.sim import SimConfig, idm_acceleration
+from nidm_ros.prediction.scene import check_plan, MergePlan, VehicleObservation
+from nidm_ros.prediction.service import (
+    METHOD_CONSTANT_SPEED,
+    METHOD_MODEL,
+    METHOD_PLAN,
+    METHOD_SIMULATOR,
+    PredictorConfig,
+    ScenePredictor,
+)
+from nidm_ros.sim import idm_acceleration, SimConfig
 from tests.prediction.helpers import scene, simulated_scenes, traffic, vehicle
 
 
@@ -39,8 +45,8 @@ def scaler():
 
 
 def predictor(scaler, **config):
-    return ScenePredictor(FollowLeader(), scaler, SimConfig(), 30, PredictorConfig(samples=3, horizon_steps=20,
-                                                                                    **config))
+    return ScenePredictor(FollowLeader(), scaler, SimConfig(), 30,
+                          PredictorConfig(samples=3, horizon_steps=20, **config))
 
 
 def test_each_vehicle_is_predicted_by_the_right_method(scaler):
@@ -81,9 +87,9 @@ def test_fifty_vehicles_are_predicted_and_more_than_the_limit_rejected(scaler):
 
 
 @pytest.mark.parametrize('change, words', [
-    (dict(episode=1), 'new episode'),
-    (dict(stamp=0.05), 'backwards'),
-    (dict(stamp=3.0), 'jumped'),
+    ({'episode': 1}, 'new episode'),
+    ({'stamp': 0.05}, 'backwards'),
+    ({'stamp': 3.0}, 'jumped'),
 ])
 def test_episode_boundaries_and_time_jumps_reset_the_histories(scaler, change, words):
     p = predictor(scaler)
@@ -116,7 +122,7 @@ def test_the_merging_vehicle_follows_the_planners_speed_profile(scaler):
 
 
 def test_unusable_plans_are_named():
-    base = dict(vehicle_id=1, stamp=0.0, position=np.zeros(2), speed=np.zeros(2), lateral=np.zeros(0))
+    base = {'vehicle_id': 1, 'stamp': 0.0, 'position': np.zeros(2), 'speed': np.zeros(2), 'lateral': np.zeros(0)}
     assert 'increasing' in check_plan(MergePlan(time_from_start=np.array([1.0, 1.0]), **base))
     assert 'length' in check_plan(MergePlan(time_from_start=np.array([1.0]), **base))
     assert 'empty' in check_plan(MergePlan(**{**base, 'position': np.zeros(0), 'speed': np.zeros(0)},
@@ -124,17 +130,17 @@ def test_unusable_plans_are_named():
 
 
 @pytest.mark.parametrize('changes, words', [
-    (dict(id=-1), 'negative id -1'),
-    (dict(speed=1e39), 'speed 1e+39 m/s above 100 m/s'),  # finite in float64, inf in float32
-    (dict(speed=1e9), 'speed 1e+09 m/s above'),
-    (dict(position=1e12), 'position 1e+12 m above'),
-    (dict(position=-1e39), 'position -1e+39 m below'),
-    (dict(lateral=1e6), 'lateral 1e+06 m above'),
-    (dict(lateral=-1e6), 'lateral -1e+06 m below'),
-    (dict(length=1e6), 'length 1e+06 m above'),
-    (dict(accel=1e39), 'accel 1e+39 m/s² above'),
-    (dict(lateral_speed=math.nan), 'non-finite lateral_speed'),
-    (dict(width=0.0), 'non-positive width'),
+    ({'id': -1}, 'negative id -1'),
+    ({'speed': 1e39}, 'speed 1e+39 m/s above 100 m/s'),  # finite in float64, inf in float32
+    ({'speed': 1e9}, 'speed 1e+09 m/s above'),
+    ({'position': 1e12}, 'position 1e+12 m above'),
+    ({'position': -1e39}, 'position -1e+39 m below'),
+    ({'lateral': 1e6}, 'lateral 1e+06 m above'),
+    ({'lateral': -1e6}, 'lateral -1e+06 m below'),
+    ({'length': 1e6}, 'length 1e+06 m above'),
+    ({'accel': 1e39}, 'accel 1e+39 m/s² above'),
+    ({'lateral_speed': math.nan}, 'non-finite lateral_speed'),
+    ({'width': 0.0}, 'non-positive width'),
 ])
 def test_physically_absurd_vehicles_are_rejected_with_the_limit(scaler, changes, words):
     p = predictor(scaler)
@@ -162,17 +168,17 @@ def test_a_published_forecast_holds_only_finite_numbers_and_the_scene_state(scal
 
 
 def plan(**changes):
-    base = dict(vehicle_id=7, stamp=0.0, time_from_start=np.array([0.0, 2.0]), position=np.array([240.0, 250.0]),
-                speed=np.array([0.0, 10.0]), lateral=np.array([1.875, 1.875]))
+    base = {'vehicle_id': 7, 'stamp': 0.0, 'time_from_start': np.array([0.0, 2.0]),
+            'position': np.array([240.0, 250.0]), 'speed': np.array([0.0, 10.0]), 'lateral': np.array([1.875, 1.875])}
     return MergePlan(**{**base, **changes})
 
 
 @pytest.mark.parametrize('changes, words', [
-    (dict(speed=np.array([0.0, 1e39])), 'speeds beyond 100 m/s'),
-    (dict(position=np.array([240.0, 1e12])), 'positions beyond'),
-    (dict(time_from_start=np.array([-1.0, 2.0])), 'times outside 0 to 600 s'),
-    (dict(vehicle_id=-1), 'negative id'),
-    (dict(stamp=math.nan), 'non-finite'),
+    ({'speed': np.array([0.0, 1e39])}, 'speeds beyond 100 m/s'),
+    ({'position': np.array([240.0, 1e12])}, 'positions beyond'),
+    ({'time_from_start': np.array([-1.0, 2.0])}, 'times outside 0 to 600 s'),
+    ({'vehicle_id': -1}, 'negative id'),
+    ({'stamp': math.nan}, 'non-finite'),
 ])
 def test_absurd_plans_are_named(changes, words):
     assert words in check_plan(plan(**changes))
