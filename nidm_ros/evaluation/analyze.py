@@ -1,5 +1,5 @@
 """
-Analyze a recording of the prediction service: how good were the predictions it published?
+Analyze a recording of the prediction service: the quality of the predictions it published.
 
 From a bag holding /nidm/scene, /nidm/ground_truth and one or more PredictionArray topics
 (recorded by the evaluator node, or by `ros2 bag record`):
@@ -36,21 +36,30 @@ predicted vehicle enters the collision check.
 
 from __future__ import annotations
 
-import math
 from collections import defaultdict
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from nidm_ros.evaluation import calibration
 from nidm_ros.evaluation.metrics import collision_summary, rank_correlation, roc_auc, rwse
-from nidm_ros.evaluation.recording import (METHOD_MODEL, NANOSECONDS, PARAMETER_UNITS, STAMP_TOLERANCE,
-                                           RecordedPrediction, Recording, load_recording, truncation_text)
+from nidm_ros.evaluation.recording import (
+    load_recording,
+    METHOD_MODEL,
+    NANOSECONDS,
+    PARAMETER_UNITS,
+    RecordedPrediction,
+    Recording,
+    STAMP_TOLERANCE,
+    truncation_text,
+)
 from nidm_ros.sim.config import IDM_PARAMETERS
-from nidm_ros.sim.world import VEHICLE_WIDTH, footprints_overlap
+from nidm_ros.sim.world import footprints_overlap, VEHICLE_WIDTH
+
 
 @dataclass
 class ModelAnalysis:
@@ -81,7 +90,8 @@ class ModelAnalysis:
     """quantity (position, speed) -> the calibration summary at each horizon (see `sample_quality_of`)."""
     parameter_coverage_90: dict[str, float] = field(default_factory=dict)
     """IDM parameter -> share of predictions whose true value lies in the samples' central 90 %."""
-    roc: tuple[list[float], list[float]] = ((), ())
+    roc: tuple[Sequence[float], Sequence[float]] = ((), ())
+    """(false positive rates, true positive rates) of the attention's ROC curve (empty without one)."""
     parameter_pairs: dict[str, tuple[list[float], list[float]]] = field(default_factory=dict)
 
 
@@ -115,7 +125,7 @@ class _StampIndex:
         self.stamps = np.array(sorted(stamps), dtype=np.int64)
 
     def find(self, stamp_ns: int, tolerance_ns: int) -> int | None:
-        """The recorded stamp nearest stamp_ns, if within the tolerance."""
+        """Return the recorded stamp nearest stamp_ns, if within the tolerance."""
         if not len(self.stamps):
             return None
         i = int(np.searchsorted(self.stamps, stamp_ns))
@@ -161,8 +171,9 @@ def _joint_collisions(p: RecordedPrediction, scene: dict) -> NDArray[np.bool_] |
                         for v in p.vehicles], axis=-1)
     length = np.broadcast_to(np.array([v.length for v in p.vehicles]), position.shape)
     exists = np.isfinite(position) & np.isfinite(lateral)
-    return footprints_overlap(np.nan_to_num(position), np.nan_to_num(lateral), length, exists,
-                              VEHICLE_WIDTH).any(axis=(1, 2))
+    overlaps = footprints_overlap(np.nan_to_num(position), np.nan_to_num(lateral), length, exists,
+                                  VEHICLE_WIDTH)  # (K, H, V)
+    return np.asarray(overlaps.any(axis=(1, 2)))
 
 
 def match(recording: Recording, topic: str) -> Matched:
@@ -171,7 +182,7 @@ def match(recording: Recording, topic: str) -> Matched:
     scene_index, truth_index = _StampIndex(recording.scenes), _StampIndex(recording.truths)
 
     def at(index: _StampIndex, table: dict, p: RecordedPrediction, h: int) -> dict:
-        """The scenes or truths stamped h time steps after the prediction's scene (empty if none)."""
+        """Return the scenes or truths stamped h time steps after the prediction's scene (empty if none)."""
         step_ns = round(p.step_duration * NANOSECONDS)
         stamp = index.find(p.stamp_ns + h * step_ns, round(STAMP_TOLERANCE * step_ns))
         return table.get(stamp, {}) if stamp is not None else {}
@@ -230,9 +241,11 @@ def _attention_points(mean_attention: NDArray, truths: list[dict], vehicle_id: i
 
 def sample_quality_of(predicted: NDArray, true: NDArray, dt: float) -> dict[str, Any]:
     """
-    The samples as a distribution at 1, 3 and 5 s, each over the predictions whose truth is recorded
-    at every step up to that time: minADE/minFDE, miss rate, outside share (and its calibrated value),
-    rank KS (and a calibrated predictor's band with the same counts), CRPS.
+    Score the samples as a distribution at 1, 3 and 5 s.
+
+    Each time is scored over the predictions whose truth is recorded at every step up to it:
+    minADE/minFDE, miss rate, outside share (and its calibrated value), rank KS (and a calibrated
+    predictor's band with the same counts), CRPS.
     """
     samples = predicted.shape[1] if predicted.ndim == 3 else 0
     out: dict[str, Any] = {'samples': samples, 'calibrated_outside_share': calibration.calibrated_outside_share(
@@ -330,7 +343,8 @@ def plot(analyses: list[ModelAnalysis], out: Path) -> list[Path]:
         for axis, values, reference, unit in ((axes[0], a.rwse_position, a.rwse_position_constant_speed, 'm'),
                                               (axes[1], a.rwse_speed, a.rwse_speed_constant_speed, 'm/s')):
             line, = axis.plot(a.horizon, values, label=f'{a.model_name} ({a.topic})')
-            axis.plot(a.horizon, reference, '--', color=line.get_color(), alpha=0.6, label='constant speed, same scenes')
+            axis.plot(a.horizon, reference, '--', color=line.get_color(), alpha=0.6,
+                      label='constant speed, same scenes')
             axis.set_xlabel('horizon [s]')
             axis.set_ylabel(f'RWSE [{unit}]')
     axes[0].set_title('position')
@@ -374,7 +388,8 @@ def plot(analyses: list[ModelAnalysis], out: Path) -> list[Path]:
         for a in analyses:
             true_values, estimated = a.parameter_pairs.get(name, ([], []))
             if true_values:
-                axis.scatter(true_values, estimated, s=12, label=f'{a.model_name}: ρ {a.parameter_correlation[name]:.2f}')
+                axis.scatter(true_values, estimated, s=12,
+                             label=f'{a.model_name}: ρ {a.parameter_correlation[name]:.2f}')
         axis.set_xlabel(f'true {name} [{PARAMETER_UNITS[name]}]')
         axis.set_ylabel('estimated (mean over samples)')
         if axis.get_legend_handles_labels()[0]:
@@ -393,11 +408,12 @@ def _at(values: list[float], horizon: list[float], seconds: float) -> float:
 
 
 def summary_lines(recording: Recording, analyses: list[ModelAnalysis]) -> list[str]:
-    """The printed summary."""
+    """Return the printed summary."""
     episodes = f' in {len(recording.episodes)} episodes' if recording.episodes else ''
     lines = [f'{recording.path}: {len(recording.scenes)} scenes{episodes}, '
              f'{len(recording.truths)} ground truths, '
-             f'{sum(len(p) for p in recording.predictions.values())} predictions on {len(recording.predictions)} topics']
+             f'{sum(len(p) for p in recording.predictions.values())} predictions on '
+             f'{len(recording.predictions)} topics']
     cut = truncation_text(recording)
     if cut:
         lines.append(f'WARNING: {cut}')
@@ -442,13 +458,14 @@ def summary_lines(recording: Recording, analyses: list[ModelAnalysis]) -> list[s
 
 
 def _quality_lines(quality: dict[str, Any]) -> list[str]:
-    """The printed lines of the samples' quality (position)."""
+    """Return the printed lines of the samples' quality (position)."""
     lines = []
     for seconds, q in quality.get('horizons', {}).items():
         band = q['calibrated_rank_ks']
         lines.append(f'  samples at {seconds} s ({q["predictions"]} predictions): minADE {q["min_ade"]:.2f} m, minFDE '
                      f'{q["min_fde"]:.2f} m, miss rate {100 * q["miss_rate"]:.0f} %, truth outside the samples '
-                     f'{100 * q["outside_share"]:.0f} % (calibrated {100 * quality["calibrated_outside_share"]:.0f} %), '
+                     f'{100 * q["outside_share"]:.0f} % '
+                     f'(calibrated {100 * quality["calibrated_outside_share"]:.0f} %), '
                      f'rank KS {q["rank_ks"]:.2f} (calibrated {band["low"]:.2f}–{band["high"]:.2f}), '
                      f'CRPS {q["crps"]:.2f} m')
     return lines

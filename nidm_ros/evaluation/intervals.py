@@ -27,14 +27,14 @@ cluster on a few drivers they are too narrow. The driver bootstrap of per-driver
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
+import warnings
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nidm_ros.configuration import ConfigError, Validated
+from nidm_ros.configuration import Validated
 
 Statistic = Callable[..., NDArray[np.float64]]
 """A function of summed per-driver statistics: statistic(*totals) with totals (..., *shape) -> (..., *out)."""
@@ -116,7 +116,7 @@ class ExactTest:
 
 
 def ratio(total: NDArray[np.float64], count: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The statistic Σ w·value / Σ w·count: a mean or a share over the drivers' traces or steps."""
+    """Return the statistic Σ w·value / Σ w·count: a mean or a share over the drivers' traces or steps."""
     with np.errstate(invalid='ignore', divide='ignore'):
         return total / count
 
@@ -264,9 +264,8 @@ def compare_proportions(count_a: int, trials_a: int, count_b: int, trials_b: int
 
 
 def _as_stats(per_driver: ArrayLike | Sequence[ArrayLike]) -> list[NDArray[np.float64]]:
-    if isinstance(per_driver, np.ndarray) or not isinstance(per_driver, (list, tuple)):
-        per_driver = [per_driver]
-    stats = [np.asarray(s, np.float64) for s in per_driver]
+    items = per_driver if isinstance(per_driver, (list, tuple)) else [per_driver]  # an array is one statistic
+    stats = [np.asarray(s, np.float64) for s in items]
     if not stats or any(s.ndim == 0 for s in stats) or len({len(s) for s in stats}) != 1 or len(stats[0]) == 0:
         raise ValueError('bootstrap: per-driver statistics need the same number (> 0) of drivers on axis 0, got '
                          + ', '.join(str(s.shape) for s in stats))
@@ -288,7 +287,7 @@ def _weighted(weights: NDArray[np.float64], values: NDArray[np.float64]) -> NDAr
 
 
 def _interval(estimate: ArrayLike, resampled: NDArray[np.float64], config: BootstrapConfig) -> Interval:
-    """The interval from the resampled statistic (B, ...), by config.method."""
+    """Return the interval from the resampled statistic (B, ...), by config.method."""
     estimate = np.asarray(estimate, np.float64)
     tail = 50.0 * (1.0 - config.level)
     with warnings.catch_warnings():

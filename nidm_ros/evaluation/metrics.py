@@ -112,7 +112,7 @@ def _common_edges(true: NDArray[np.float64], generated: NDArray[np.float64], bin
 
 
 def _bin_counts(values: NDArray[np.float64], edges: NDArray[np.float64], per_driver: bool = False) -> NDArray:
-    """Counts in [edges[k], edges[k+1]) (the last bin closed), as np.histogram; NaNs dropped."""
+    """Count the values in [edges[k], edges[k+1]) (the last bin closed), as np.histogram; NaNs dropped."""
     bins = len(edges) - 1
     drivers = len(values) if per_driver else 1
     flat = values.reshape(drivers, -1)

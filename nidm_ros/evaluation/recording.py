@@ -28,7 +28,6 @@ PARAMETER_UNITS = {'desired_speed': 'm/s', 'time_headway': 's', 'min_gap': 'm', 
                    'max_decel': 'm/s²'}
 
 
-
 @dataclass
 class VehicleTrack:
     """One vehicle of one recorded scene."""
@@ -103,7 +102,7 @@ def _array(values: Any, shape: tuple[int, int]) -> NDArray[np.float64] | None:
 
 
 def _nanoseconds(time: Any) -> int:
-    """A builtin_interfaces Time or Duration (rclpy or decoded) as nanoseconds."""
+    """Convert a builtin_interfaces Time or Duration (rclpy or decoded) to nanoseconds."""
     return int(time.sec) * NANOSECONDS + int(time.nanosec)
 
 

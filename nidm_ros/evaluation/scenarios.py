@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any, Iterable, Mapping
 
-from nidm_ros.sim.config import ConfigError, SimConfig, parse_override, with_overrides
+from nidm_ros.sim.config import ConfigError, parse_override, SimConfig, with_overrides
 
 
 @dataclass(frozen=True)

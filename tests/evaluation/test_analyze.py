@@ -24,14 +24,24 @@ def log():
 
 def write_bag(path, log, offset=0.0, collide_at=None, cut=False):
     """
-    Scenes and truth of the log, and predictions every 5 steps made from the true future + offset,
-    in the layout the predictor publishes (point 0 = the scene's state, then HORIZON steps).
+    Write the scenes and truth of the log, and predictions every 5 steps from the true future + offset.
+
+    The predictions are in the layout the predictor publishes (point 0 = the scene's state, then
+    HORIZON steps).
 
     :param collide_at: (episode, step) whose prediction puts vehicle 1 onto vehicle 2 in sample 0.
     """
     from builtin_interfaces.msg import Duration
-    from nidm_msgs.msg import DriverTruth, GroundTruth, ParameterSummary, PredictionArray, TrafficScene
-    from nidm_msgs.msg import VehiclePrediction, VehicleState
+
+    from nidm_msgs.msg import (
+        DriverTruth,
+        GroundTruth,
+        ParameterSummary,
+        PredictionArray,
+        TrafficScene,
+        VehiclePrediction,
+        VehicleState,
+    )
 
     writer = BagWriter(path, chunk_size=20_000)
     writer.add_topic(SCENE, 'nidm_msgs/msg/TrafficScene')
@@ -47,7 +57,8 @@ def write_bag(path, log, offset=0.0, collide_at=None, cut=False):
             time_ns += 100_000_000
             scene = TrafficScene(step_duration=tenth)
             scene.header.stamp.sec, scene.header.stamp.nanosec = divmod(time_ns, 1_000_000_000)
-            scene.vehicles = [VehicleState(id=ids[i], lane=int(log.lane[e, t, i]), position=float(log.position[e, t, i]),
+            scene.vehicles = [VehicleState(id=ids[i], lane=int(log.lane[e, t, i]),
+                                           position=float(log.position[e, t, i]),
                                            lateral=float(log.lateral[e, t, i]), speed=float(log.speed[e, t, i]),
                                            length=5.0, width=2.0) for i in present]
             truth = GroundTruth(header=scene.header, episode=e, step=t, drivers=[DriverTruth(

@@ -98,8 +98,9 @@ def test_the_simulated_calibrated_ks_matches_ranking_real_draws():
     rng = np.random.default_rng(4)
     drivers, repeats = 200, 300
     values = rng.normal(size=(repeats, drivers, SAMPLES + 1))  # truth and samples from one distribution
-    ks = np.array([cal.rank_ks(cal.rank_histogram(cal.pit_ranks(v[:, None, :SAMPLES].transpose(0, 2, 1), v[:, None, SAMPLES],
-                                                        seed=r), SAMPLES))[0] for r, v in enumerate(values)])
+    ks = np.array([cal.rank_ks(cal.rank_histogram(cal.pit_ranks(v[:, None, :SAMPLES].transpose(0, 2, 1),
+                                                                v[:, None, SAMPLES], seed=r), SAMPLES))[0]
+                   for r, v in enumerate(values)])
     simulated = cal.calibrated_rank_ks(drivers, SAMPLES, repeats=4000)
     assert np.mean(ks) == pytest.approx(simulated.mean, rel=0.08)
     assert np.mean((ks >= simulated.low) & (ks <= simulated.high)) == pytest.approx(0.95, abs=0.04)

@@ -5,9 +5,17 @@ import pytest
 from scipy.stats import binom, binomtest, hypergeom
 
 from nidm_ros.evaluation import metrics
-from nidm_ros.evaluation.intervals import (BootstrapConfig, bootstrap, bootstrap_mean, clopper_pearson,
-                                           compare_proportions, paired_bootstrap, pool_seeds, ratio,
-                                           resample_weights)
+from nidm_ros.evaluation.intervals import (
+    bootstrap,
+    bootstrap_mean,
+    BootstrapConfig,
+    clopper_pearson,
+    compare_proportions,
+    paired_bootstrap,
+    pool_seeds,
+    ratio,
+    resample_weights,
+)
 
 
 @pytest.mark.parametrize('count, trials', [(0, 2100), (10, 2100), (30, 2100), (5, 10), (0, 10), (10, 10)])

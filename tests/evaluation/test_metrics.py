@@ -3,8 +3,15 @@
 import numpy as np
 import pytest
 
-from nidm_ros.evaluation.metrics import (collision_summary, histogram_kl, interval_coverage, linear_probe_r2,
-                                         rank_correlation, roc_auc, rwse)
+from nidm_ros.evaluation.metrics import (
+    collision_summary,
+    histogram_kl,
+    interval_coverage,
+    linear_probe_r2,
+    rank_correlation,
+    roc_auc,
+    rwse,
+)
 
 
 def test_rwse_is_zero_for_perfect_predictions():

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from nidm_ros.evaluation.closed_loop import ProtocolConfig, predicted_mask, select_episodes
-from nidm_ros.evaluation.scenarios import SCENARIOS, scenario_config
+from nidm_ros.evaluation.closed_loop import predicted_mask, ProtocolConfig, select_episodes
+from nidm_ros.evaluation.scenarios import scenario_config, SCENARIOS
 from nidm_ros.sim import SimConfig, simulate
 from nidm_ros.sim.config import ConfigError
 
