@@ -25,7 +25,7 @@ from nidm_ros.prediction.scene import MergePlan, Scene, VehicleObservation
 from nidm_ros.prediction.service import Forecast, VehicleForecast
 from nidm_ros.sim.config import DRIVER_PARAMETERS
 from nidm_ros.sim.drivers import Drivers
-from nidm_ros.sim.world import NO_VEHICLE, VEHICLE_WIDTH, StepRecord, TrafficState
+from nidm_ros.sim.world import NO_VEHICLE, StepRecord, TrafficState, VEHICLE_WIDTH
 
 IDM_SUMMARY_FIELDS = ('desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')
 """VehiclePrediction's per-sample IDM parameter arrays, in IDM_PARAMETERS order."""
@@ -35,12 +35,12 @@ VEHICLE_ID_STRIDE = 1000
 
 
 def stamp_seconds(stamp: Any) -> float:
-    """A builtin_interfaces/Time (or Duration) as seconds."""
+    """Convert a builtin_interfaces/Time (or Duration) to seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
 
 
 def stamp_nanoseconds(stamp: Any) -> int:
-    """A builtin_interfaces/Time (or Duration) as integer nanoseconds."""
+    """Convert a builtin_interfaces/Time (or Duration) to integer nanoseconds."""
     return int(stamp.sec) * NANOSECONDS + int(stamp.nanosec)
 
 
@@ -51,7 +51,7 @@ def set_stamp(stamp: Any, nanoseconds: int) -> Any:
 
 
 def duration(seconds: float) -> Any:
-    """A builtin_interfaces/Duration of so many seconds (rounded to nanoseconds)."""
+    """Return a builtin_interfaces/Duration of so many seconds (rounded to nanoseconds)."""
     from builtin_interfaces.msg import Duration
 
     return set_stamp(Duration(), round(seconds * NANOSECONDS))
@@ -67,8 +67,8 @@ def floats64(values: Any) -> array.array:
     return array.array('d', np.ascontiguousarray(values, dtype=np.float64).ravel().tobytes())
 
 
-def vehicle_id(episode: int, slot: int) -> int:
-    """The message id of the simulator's vehicle `slot` in `episode` (NO_VEHICLE stays NO_VEHICLE)."""
+def vehicle_id(episode: int | np.integer, slot: int | np.integer) -> int:
+    """Return the message id of the simulator's vehicle `slot` in `episode` (NO_VEHICLE stays NO_VEHICLE)."""
     return NO_VEHICLE if int(slot) == NO_VEHICLE else int(episode) * VEHICLE_ID_STRIDE + int(slot)
 
 
@@ -117,7 +117,7 @@ def scene_message(state: TrafficState, drivers: Drivers, previous_accel: NDArray
 def ground_truth_message(drivers: Drivers, record: StepRecord, row: int, header: Any, episode: int,
                          step: int) -> Any:
     """
-    The true drivers of one episode at one step as a GroundTruth.
+    Return the true drivers of one episode at one step as a GroundTruth.
 
     :param drivers: the batched drivers.
     :param record: what `step` decided at this scene (leader, merger, attention).
@@ -129,7 +129,8 @@ def ground_truth_message(drivers: Drivers, record: StepRecord, row: int, header:
     message = GroundTruth(header=header, episode=int(episode), step=int(step))
     for slot in np.nonzero(drivers.exists[row])[0]:
         yields = bool(record.attention[row, slot])
-        truth = DriverTruth(vehicle_id=vehicle_id(episode, slot), aggressiveness=float(drivers.aggressiveness[row, slot]),
+        truth = DriverTruth(vehicle_id=vehicle_id(episode, slot),
+                            aggressiveness=float(drivers.aggressiveness[row, slot]),
                             leader_id=vehicle_id(episode, record.leader[row, slot]),
                             merger_id=vehicle_id(episode, record.merger[row, slot]),
                             attention_leader=0.0 if yields else 1.0, attention_merger=1.0 if yields else 0.0)
@@ -143,14 +144,15 @@ def ground_truth_message(drivers: Drivers, record: StepRecord, row: int, header:
 
 def scene_from_message(message: Any) -> Scene:
     """
-    A TrafficScene (rclpy or decoded from a bag) as the predictor core's Scene.
+    Convert a TrafficScene (rclpy or decoded from a bag) to the predictor core's Scene.
 
     The scene's `step` (it seeds the prediction) is its stamp counted in step durations, so that a
     replayed scene is predicted as when it was recorded; messages carry no episode (0).
     """
     stamp_ns = stamp_nanoseconds(message.header.stamp)
     step_ns = stamp_nanoseconds(message.step_duration)
-    return Scene(stamp=stamp_ns / NANOSECONDS, episode=0, step=(stamp_ns + step_ns // 2) // step_ns if step_ns > 0 else 0,
+    return Scene(stamp=stamp_ns / NANOSECONDS, episode=0,
+                 step=(stamp_ns + step_ns // 2) // step_ns if step_ns > 0 else 0,
                  step_duration=step_ns / NANOSECONDS,
                  vehicles=tuple(VehicleObservation(id=int(v.id), lane=int(v.lane), position=float(v.position),
                                                    lateral=float(v.lateral), speed=float(v.speed),
@@ -161,7 +163,7 @@ def scene_from_message(message: Any) -> Scene:
 
 
 def plan_from_message(message: Any) -> MergePlan:
-    """A MergePlan message as the core's MergePlan (check it with check_plan)."""
+    """Convert a MergePlan message to the core's MergePlan (check it with check_plan)."""
     times = [stamp_nanoseconds(t) / NANOSECONDS for t in message.time_from_start]
     return MergePlan(vehicle_id=int(message.vehicle_id), stamp=stamp_seconds(message.header.stamp),
                      time_from_start=np.asarray(times, np.float64),
@@ -172,7 +174,11 @@ def plan_from_message(message: Any) -> MergePlan:
 # -- predictor output ------------------------------------------------------------------------
 
 def _points(now: NDArray[np.float64], future: NDArray[np.float64], dtype: type) -> NDArray:
-    """(V, K, H + 1) of `dtype`: each vehicle's scene value (V,) as point 0 of every sample, then its (V, K, H) steps."""
+    """
+    Return the points (V, K, H + 1) of `dtype`.
+
+    Each vehicle's scene value (V,) is point 0 of every sample, then come its (V, K, H) steps.
+    """
     points = np.empty((future.shape[0], future.shape[1], future.shape[2] + 1), dtype)
     points[:, :, 0] = now[:, None]
     points[:, :, 1:] = future
@@ -181,7 +187,7 @@ def _points(now: NDArray[np.float64], future: NDArray[np.float64], dtype: type) 
 
 def _rows(block: NDArray, typecode: str) -> list[array.array]:
     """One array.array per first-axis row of a C-contiguous block, each flattened row-major."""
-    data = memoryview(np.ascontiguousarray(block)).cast('B')
+    data = np.ascontiguousarray(block).data.cast('B')
     size = len(data) // len(block) if len(block) else 0
     rows = []
     for i in range(len(block)):
@@ -193,7 +199,7 @@ def _rows(block: NDArray, typecode: str) -> list[array.array]:
 
 def vehicle_predictions(vehicles: list[VehicleForecast], time_step: Any) -> list[Any]:
     """
-    The VehiclePrediction messages of vehicles with K x H futures of one size, converted together.
+    Return the VehiclePrediction messages of vehicles with K x H futures of one size, converted together.
 
     The arrays of all vehicles are stacked and cast once (numpy), then cut into each message's
     array.array; the per-sample parameter summaries are one mean and one std over all vehicles.
@@ -212,7 +218,7 @@ def vehicle_predictions(vehicles: list[VehicleForecast], time_step: Any) -> list
     now = {name: np.array([getattr(v.current, name) for v in vehicles], np.float64)
            for name in ('position', 'lateral', 'speed')}
     stack = {name: np.stack([getattr(v, name) for v in vehicles]) for name in ('position', 'lateral', 'speed', 'accel')}
-    columns = {  # name -> one array.array per vehicle
+    columns: dict[str, list[array.array] | dict[int, array.array]] = {  # name -> one array.array per vehicle
         'position': _rows(_points(now['position'], stack['position'], np.float64), 'd'),  # (V, K, H + 1)
         'lateral': _rows(_points(now['lateral'], stack['lateral'], np.float64), 'd'),
         'speed': _rows(_points(now['speed'], stack['speed'], np.float32), 'f'),
@@ -220,23 +226,27 @@ def vehicle_predictions(vehicles: list[VehicleForecast], time_step: Any) -> list
         'weights': _rows(np.stack([v.weights if v.weights is not None else np.full(samples, 1.0 / samples)
                                    for v in vehicles]).astype(np.float32), 'f'),  # (V, K)
     }
-    attended = [i for i, v in enumerate(vehicles) if v.attention is not None]
+    attentions = {i: v.attention for i, v in enumerate(vehicles) if v.attention is not None}
+    attended = list(attentions)
     if attended:
-        attention = np.stack([vehicles[i].attention for i in attended]).astype(np.float32)  # (A, K, H, 2)
+        attention = np.stack(list(attentions.values())).astype(np.float32)  # (A, K, H, 2)
         leader, merger = _rows(attention[..., 0], 'f'), _rows(attention[..., 1], 'f')
         columns['attention_leader'] = dict(zip(attended, leader))
         columns['attention_merger'] = dict(zip(attended, merger))
-    estimated = [i for i, v in enumerate(vehicles) if v.idm_parameters is not None]
+    estimates = {i: v.idm_parameters for i, v in enumerate(vehicles) if v.idm_parameters is not None}
+    estimated = list(estimates)
     if estimated:
-        parameters = np.stack([vehicles[i].idm_parameters for i in estimated]).astype(np.float64)  # (E, K, 5)
+        parameters = np.stack(list(estimates.values())).astype(np.float64)  # (E, K, 5)
         means, spreads = parameters.mean(axis=1).tolist(), parameters.std(axis=1).tolist()  # (E, 5)
         per_sample = _rows(np.ascontiguousarray(parameters.transpose(2, 0, 1)).astype(np.float32).reshape(
             5 * len(estimated), samples), 'f')  # row j * E + e: parameter j of vehicle e
     messages = []
     for i, v in enumerate(vehicles):
+        current = v.current
+        assert current is not None  # checked above
         message = VehiclePrediction(vehicle_id=int(v.vehicle_id), method=int(v.method), leader_id=int(v.leader_id),
-                                    merger_id=int(v.merger_id), length=float(v.current.length),
-                                    width=float(v.current.width), samples=int(samples), steps=int(steps),
+                                    merger_id=int(v.merger_id), length=float(current.length),
+                                    width=float(current.width), samples=int(samples), steps=int(steps),
                                     time_step=time_step)
         for name in ('position', 'lateral', 'speed', 'accel', 'weights'):
             setattr(message, name, columns[name][i])
@@ -259,7 +269,7 @@ def vehicle_prediction(forecast: VehicleForecast, time_step: Any) -> Any:
 def prediction_message(forecast: Forecast, header: Any, model_name: str, model_version: str,
                        compute_time: float) -> Any:
     """
-    A Forecast (from ScenePredictor.publishable) as a PredictionArray.
+    Convert a Forecast (from ScenePredictor.publishable) to a PredictionArray.
 
     :param header: the input TrafficScene's header (stamp and frame are kept, as Autoware does).
     :param compute_time: seconds from receiving the scene to publishing [s].
@@ -289,7 +299,7 @@ VEHICLE_HEIGHT = 1.5
 def markers_message(forecast: Forecast, header: Any, samples: int = 5, stride: int = 5,
                     previous: tuple[int, int] = (0, 0), namespace: str = 'nidm') -> tuple[Any, tuple[int, int]]:
     """
-    The vehicles and their sampled paths as a visualization_msgs/MarkerArray for RViz and Foxglove.
+    Draw the vehicles and their sampled paths as a visualization_msgs/MarkerArray for RViz and Foxglove.
 
     Namespace ``<namespace>/vehicles``: one CUBE per vehicle at its scene position (length x width
     x 1.5 m, turned by its heading), coloured by its prediction method. Namespace
@@ -316,7 +326,8 @@ def markers_message(forecast: Forecast, header: Any, samples: int = 5, stride: i
         colour = METHOD_COLOURS.get(vehicle.method, (0.8, 0.8, 0.8))
         if now is not None:
             box = Marker(header=header, ns=boxes, id=index, type=Marker.CUBE, action=Marker.ADD)
-            box.pose.position.x, box.pose.position.y, box.pose.position.z = now.position, now.lateral, VEHICLE_HEIGHT / 2
+            box.pose.position.x, box.pose.position.y = now.position, now.lateral
+            box.pose.position.z = VEHICLE_HEIGHT / 2
             yaw = float(heading(now.speed, now.lateral_speed))
             box.pose.orientation.z, box.pose.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
             box.scale.x, box.scale.y, box.scale.z = now.length, now.width, VEHICLE_HEIGHT
@@ -345,18 +356,18 @@ def markers_message(forecast: Forecast, header: Any, samples: int = 5, stride: i
     return result, (path_count, box_count)
 
 
-def diagnostic_status(name: str, level: int, message: str, values: Iterable[tuple[str, Any]],
+def diagnostic_status(name: str, level: int | bytes, message: str, values: Iterable[tuple[str, Any]],
                       hardware_id: str = '') -> Any:
     """
-    A diagnostic_msgs/DiagnosticStatus with its key-value pairs.
+    Return a diagnostic_msgs/DiagnosticStatus with its key-value pairs.
 
     :param level: DiagnosticStatus.OK, WARN, ERROR or STALE (bytes) or their integer values.
     :param values: (key, value) pairs; values are written with str().
     """
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-    level = level if isinstance(level, bytes) else bytes([int(level)])
-    return DiagnosticStatus(level=level, name=name, message=message, hardware_id=hardware_id,
+    level_byte = level if isinstance(level, bytes) else bytes([int(level)])
+    return DiagnosticStatus(level=level_byte, name=name, message=message, hardware_id=hardware_id,
                             values=[KeyValue(key=str(k), value=str(v)) for k, v in values])
 
 

@@ -1,14 +1,15 @@
 """
-What the predictor node counts for /diagnostics, as plain data (no rclpy): scenes received,
-predicted, dropped and missed, latencies, rejected vehicles and plans by reason, history resets,
-vehicles left out of a prediction, errors.
+What the predictor node counts for /diagnostics, as plain data (no rclpy).
+
+It counts scenes received, predicted, dropped and missed, latencies, rejected vehicles and plans
+by reason, history resets, vehicles left out of a prediction, errors.
 """
 
 from __future__ import annotations
 
 from collections import Counter, deque
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -17,7 +18,7 @@ OK, WARN, ERROR = 0, 1, 2
 
 
 def reason_kind(reason: str) -> str:
-    """The kind a reason is counted by: its `kind` (nidm_ros.prediction.scene.Reason), or its text."""
+    """Return the kind a reason is counted by: its `kind` (nidm_ros.prediction.scene.Reason), or its text."""
     return getattr(reason, 'kind', reason)
 
 
@@ -101,7 +102,7 @@ class PredictorStatistics:
         self.latencies.append(latency)
 
     def plan(self, problem: str) -> None:
-        """Count one merge plan ('' if it was usable)."""
+        """Count one merge plan: its problem, '' if it was usable."""
         self.plans += 1
         if problem:
             self.plans_rejected += 1
@@ -113,7 +114,7 @@ class PredictorStatistics:
         self.period['plans_unused'] += 1
         self.last_plan_problem = problem
 
-    def unpublished(self, left_out: dict[int, str]) -> None:
+    def unpublished(self, left_out: Mapping[int, str]) -> None:
         """Count vehicles left out of a published prediction (vehicle id -> reason)."""
         for vehicle_id, reason in left_out.items():
             self.unpublished_reasons[reason_kind(reason)] += 1
@@ -121,14 +122,14 @@ class PredictorStatistics:
         self.period['unpublished'] += len(left_out)
 
     def error(self, text: str) -> None:
-        """Count an error (an exception while converting, updating or predicting)."""
+        """Count an error: an exception while converting, updating or predicting."""
         self.errors += 1
         self.period['errors'] += 1
         self.last_error = text
 
     def status(self, extra: list[tuple[str, Any]]) -> tuple[int, str, list[tuple[str, Any]]]:
         """
-        The level, message and key-value pairs of the period that ends now (and start the next).
+        Return the level, message and key-value pairs of the period that ends now (and start the next).
 
         :param extra: pairs put first (model, checkpoint, ...).
         """

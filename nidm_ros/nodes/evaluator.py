@@ -1,7 +1,8 @@
 """
-The evaluator node: records the scene, the ground truth and every prediction topic into a
-rosbag2 bag folder (metadata.yaml version 9 + one zstd-chunked .mcap with ros2msg schemas and
-the publishers' QoS), for `nidm analyze`, `ros2 bag play` and the replay node.
+The evaluator node: records the scene, the ground truth and every prediction topic into a bag.
+
+The bag is a rosbag2 bag folder (metadata.yaml version 9 + one zstd-chunked .mcap with ros2msg
+schemas and the publishers' QoS), for `nidm analyze`, `ros2 bag play` and the replay node.
 
 It subscribes to the listed `topics` at once (relative names resolve in the node's namespace:
 nidm/scene is /nidm/scene by default), to nidm/predictions and to every other topic of type
@@ -16,29 +17,33 @@ SIGKILL the bag reads up to its last chunk (and `nidm analyze` says what was cut
 
 Parameters: the fields of EvaluatorOptions below (all read only).
 
-Examples:
+Examples
+--------
   ros2 run nidm_ros evaluator --ros-args -p output:=recordings/run1
   ros2 run nidm_ros evaluator --ros-args -p output:=recordings/run2 -p record_markers:=true
+
 """
 
 from __future__ import annotations
 
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
+import sys
+import time
+from typing import Any
 
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
-from nidm_ros.mcap_io import BagError, BagWriter, QosProfile
-from nidm_ros.nodes import topics
-from nidm_ros.nodes.runtime import run_node
-from nidm_ros.nodes.params import declare_config, require
-from nidm_ros.mcap_io.writer import COMPRESSIONS
-from nidm_ros.sim.config import ConfigError
 from nidm_ros.configuration import Validated
+from nidm_ros.mcap_io import BagError, BagWriter, QosProfile
+from nidm_ros.mcap_io.writer import COMPRESSIONS
+from nidm_ros.nodes import topics
+from nidm_ros.nodes.params import declare_config, require
+from nidm_ros.nodes.runtime import run_node
+from nidm_ros.sim.config import ConfigError
 
 
 @dataclass(frozen=True)
@@ -88,7 +93,7 @@ class EvaluatorOptions(Validated):
 class EvaluatorNode(Node):
     """Subscribes raw to the recorded topics and writes every message to the bag."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__('evaluator', **kwargs)
         self.options = declare_config(self, EvaluatorOptions)
         output = self.options.output or time.strftime('recordings/run_%Y%m%d_%H%M%S')
@@ -112,7 +117,7 @@ class EvaluatorNode(Node):
                              compression=self.options.compression, overwrite=self.options.overwrite,
                              background_flush=True, custom_data={'recorded_by': 'nidm_ros evaluator'})
         self.counts: dict[str, int] = {}
-        self._recording: dict[str, object] = {}
+        self._recording: dict[str, Subscription] = {}
         self._problems: set[str] = set()
         self._discover()
         self.create_timer(self.options.discovery_period, self._discover)
@@ -170,7 +175,9 @@ class EvaluatorNode(Node):
                            publish_time_ns=info['source_timestamp'] or None)
             self.counts[topic] += 1
 
-        self._recording[name] = self.create_subscription(message_type, name, record, qos, raw=True)
+        # rclpy's annotation names a one-argument callback; it passes the message info to one of two
+        self._recording[name] = self.create_subscription(
+            message_type, name, record, qos, raw=True)  # type: ignore[arg-type]
         self.get_logger().info(f'recording {name} ({type_name})')
 
     def destroy_node(self) -> None:

@@ -1,6 +1,8 @@
 """
-Where the shipped models are: models/<name>.pt in the source tree, or share/nidm_ros/models/
-of an installed package (found through the ament index). No rclpy.
+Where the shipped models are (no rclpy).
+
+They are models/<name>.pt in the source tree, or share/nidm_ros/models/ of an installed package
+(found through the ament index).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ PACKAGE = 'nidm_ros'
 
 def model_folders() -> list[Path]:
     """
-    The folders searched for shipped models, in order.
+    Return the folders searched for shipped models, in order.
 
     1. ``NIDM_MODELS`` (an environment variable naming a folder), if set;
     2. ``models/`` next to the nidm_ros package (a source checkout);
@@ -43,7 +45,7 @@ def model_folders() -> list[Path]:
 
 def shipped_model_path(name: str) -> Path:
     """
-    The checkpoint file of a shipped model.
+    Return the checkpoint file of a shipped model.
 
     :param name: one of SHIPPED_MODELS (or any name with a models/<name>.pt file).
     :raises FileNotFoundError: naming every folder searched, when no folder has the file.
@@ -61,7 +63,7 @@ def shipped_model_path(name: str) -> Path:
 
 
 def resolve_checkpoint(model: str, checkpoint: str = '') -> Path:
-    """The file named by `checkpoint` if given, else the shipped `model`'s file."""
+    """Return the file named by `checkpoint` if given, else the shipped `model`'s file."""
     if checkpoint:
         path = Path(checkpoint).expanduser()
         if not path.is_file():

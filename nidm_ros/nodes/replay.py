@@ -1,6 +1,7 @@
-"""
-The replay node: republishes a bag's topics with their original timing, so the predictor (or
-anything else) runs on recorded traffic.
+r"""
+The replay node: republishes a bag's topics with their original timing.
+
+So the predictor (or anything else) runs on recorded traffic.
 
 Reads rosbag2 bag folders and bare .mcap files, ours or recorded by a real `ros2 bag record`
 (topic types come from metadata.yaml and the MCAP schemas; messages are republished serialized,
@@ -13,30 +14,32 @@ play` does; remap them for another namespace (``-r /nidm/scene:=/car1/nidm/scene
 
 Parameters: the fields of ReplayOptions below (all read only).
 
-Examples:
+Examples
+--------
   ros2 run nidm_ros replay --ros-args -p bag:=recordings/sample
-  ros2 run nidm_ros replay --ros-args -p bag:=recordings/sample -p rate:=5.0 -p loop:=true \\
+  ros2 run nidm_ros replay --ros-args -p bag:=recordings/sample -p rate:=5.0 -p loop:=true \
       -p topics:="['/nidm/scene']"
+
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 import sys
 import threading
 import time
-from dataclasses import dataclass
 
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.task import Future
 
+from nidm_ros.configuration import Validated
 from nidm_ros.mcap_io import BagError, BagReader
 from nidm_ros.nodes import topics
-from nidm_ros.nodes.runtime import run_node
 from nidm_ros.nodes.params import declare_config, require
+from nidm_ros.nodes.runtime import run_node
 from nidm_ros.sim.config import ConfigError
-from nidm_ros.configuration import Validated
 
 MIN_RATE, MAX_RATE = 1.0e-3, 1.0e4
 """Range of the playback rate [-]."""
@@ -153,7 +156,8 @@ class ReplayNode(Node):
             self._stop.wait(self.options.linger)
         if not self.finished.done():
             self.finished.set_result(self.exit_code)
-        self.executor and self.executor.wake()
+        if self.executor is not None:
+            self.executor.wake()
 
     def _play_once(self) -> None:
         first_log, started = None, time.monotonic()

@@ -10,6 +10,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+
 def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
              errors: tuple[type[BaseException], ...]) -> int:
     """
@@ -70,7 +71,7 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
 
 def _hold_signals(name: str) -> None:
     """From now on SIGINT and SIGTERM only say that the node is shutting down (main thread only)."""
-    told = []
+    told: list[int] = []  # the first signal received
 
     def shutting_down(signum: int, frame) -> None:
         if not told:

@@ -65,13 +65,13 @@ def diagnostics_qos() -> QoSProfile:
 
 
 def recorder_qos(depth: int = 1000) -> QoSProfile:
-    """What the evaluator subscribes with: reliable, a deep queue, so bursts are not lost."""
+    """Return the QoS the evaluator subscribes with: reliable, a deep queue, so bursts are not lost."""
     return reliable(depth)
 
 
 def message_class(type_name: str):
     """
-    The Python class of a message type name.
+    Return the Python class of a message type name.
 
     :param type_name: 'pkg/msg/Type' (or 'pkg/Type').
     :raises LookupError: when the package is not installed or has no such message.
@@ -93,7 +93,7 @@ def message_class(type_name: str):
 
 
 def known_topics() -> dict[str, tuple[str, QoSProfile]]:
-    """The project's own topics: name (relative, as the nodes use it) -> (type, the QoS its publisher offers)."""
+    """Return the project's own topics: name (relative, as the nodes use it) -> (type, its publisher's QoS)."""
     return {SCENE: (SCENE_TYPE, scene_qos()), GROUND_TRUTH: (GROUND_TRUTH_TYPE, scene_qos()),
             PREDICTIONS: (PREDICTIONS_TYPE, prediction_qos()), MARKERS: (MARKERS_TYPE, prediction_qos()),
             DIAGNOSTICS: (DIAGNOSTICS_TYPE, diagnostics_qos()), CLOCK: (CLOCK_TYPE, clock_qos())}
