@@ -14,9 +14,9 @@ colcon stops looking for packages at this folder's package.xml, so it never sees
 package, nidm_msgs, in msg_defs/. A colcon build without it fails here with the one-line fix.
 """
 
+from glob import glob
 import os
 import sys
-from glob import glob
 
 from setuptools import find_packages, setup
 
@@ -63,8 +63,9 @@ def write_executables() -> list[str]:
 
 def colcon_without_messages() -> bool:
     """
-    Whether colcon builds this package with no nidm_msgs built or installed. colcon runs `setup.py
-    install --single-version-externally-managed` (or `setup.py develop`) in an environment whose
+    Say whether colcon builds this package with no nidm_msgs built or installed.
+
+    colcon runs `setup.py install --single-version-externally-managed` (or `setup.py develop`) in an environment whose
     AMENT_PREFIX_PATH holds every package built so far; pip never runs those commands.
     """
     arguments = sys.argv[1:]

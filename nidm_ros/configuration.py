@@ -11,10 +11,10 @@ here; one error type, `ConfigError`, names the key and what was wrong.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 import dataclasses
 import json
 import math
-from collections.abc import Iterable, Mapping
 from typing import Any, TypeVar
 
 from nidm_ros.errors import InputError
@@ -135,7 +135,7 @@ def from_mapping(cls: type[Config], data: Any, path: str = '') -> Config:
 
 
 def to_mapping(config: Any) -> dict[str, Any]:
-    """A configuration dataclass as nested plain data (lists, numbers, text), for JSON and checkpoints."""
+    """Return a configuration dataclass as nested plain data (lists, numbers, text), for JSON and checkpoints."""
     return _plain(dataclasses.asdict(config))
 
 

@@ -1,6 +1,7 @@
 """
-The one base of every "bad input" error: a command prints its message in one line and exits 2,
-a node logs it and exits 2.
+The one base of every "bad input" error.
+
+A command prints its message in one line and exits 2, a node logs it and exits 2.
 
 Each kind of problem has its own class, all derived from InputError: ConfigError (a setting),
 DatasetError (a dataset file), CheckpointError (a checkpoint file), BagError and its kinds (a

@@ -24,12 +24,12 @@ No rclpy: this module imports only the standard library.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 import importlib.util
 import os
+from pathlib import Path
 import shlex
 import sys
-from collections.abc import Sequence
-from pathlib import Path
 
 PACKAGE_MARKERS = Path('share', 'ament_index', 'resource_index', 'packages')
 """Where, below a prefix, the ament index registers a package (one empty file per package)."""
@@ -63,6 +63,8 @@ class ExecutableNotFound(Ros2RunError):
 
     def __init__(self, package_name: str, executable_name: str):
         """
+        Say which executable of which package was looked for.
+
         :param package_name: the package searched.
         :param executable_name: the executable looked for.
         """
@@ -82,7 +84,7 @@ class MultipleExecutables(Ros2RunError):
 
 def ament_prefixes(environment: dict[str, str] | None = None) -> list[Path]:
     """
-    The prefixes on AMENT_PREFIX_PATH, in search order.
+    Return the prefixes on AMENT_PREFIX_PATH, in search order.
 
     :param environment: the environment to read (default: os.environ).
     :raises AmentPrefixPathNotSet: when the variable is unset or empty.
@@ -97,7 +99,7 @@ def ament_prefixes(environment: dict[str, str] | None = None) -> list[Path]:
 
 def package_prefix(package_name: str, prefixes: Sequence[Path] | None = None) -> Path:
     """
-    The install prefix of a package, as ament_index_python.get_package_prefix finds it.
+    Return the install prefix of a package, as ament_index_python.get_package_prefix finds it.
 
     :param package_name: the package.
     :param prefixes: where to search (default: AMENT_PREFIX_PATH).
@@ -143,7 +145,7 @@ def executable_paths(package_name: str, prefixes: Sequence[Path] | None = None) 
 def executable_path(package_name: str, executable_name: str,
                     prefixes: Sequence[Path] | None = None) -> Path:
     """
-    The executable `ros2 run <package> <executable>` runs.
+    Return the executable `ros2 run <package> <executable>` runs.
 
     :param package_name: the package.
     :param executable_name: the file name of the executable.
@@ -181,7 +183,7 @@ def _parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest='command', metavar='Commands:')
     run = commands.add_parser('run', help='Run a package specific executable')
     run.add_argument('--prefix', help='Prefix command, which should go before the executable. '
-                                      "Command must be wrapped in quotes if it contains spaces "
+                                      'Command must be wrapped in quotes if it contains spaces '
                                       "(e.g. --prefix 'gdb -ex run --args').")
     run.add_argument('package_name', help='Name of the ROS package')
     run.add_argument('executable_name', help='Name of the executable')

@@ -20,9 +20,10 @@ _LIMITS: list[Any] = []
 
 def limit_threads(threads: int = 1) -> bool:
     """
-    Run every BLAS library of this process, and torch's intra-op pool in the calling thread, on
-    `threads` threads. (torch's count is OpenMP's, which is per thread: a thread that runs torch
-    models sets its own with torch.set_num_threads, as the predictor node's worker does.)
+    Run every BLAS library of this process, and torch's pool in the calling thread, on `threads` threads.
+
+    torch's pool is its intra-op pool; its count is OpenMP's, which is per thread: a thread that runs
+    torch models sets its own with torch.set_num_threads, as the predictor node's worker does.
 
     The BLAS limit needs threadpoolctl (pinned in requirements.txt; rosdistro has no key for it, so
     a colcon build from apt packages may lack it: then set OPENBLAS_NUM_THREADS=1 instead).

@@ -1,27 +1,29 @@
 """
-Analyze a recording of the prediction service: how good were the predictions it published?
+Analyze a recording of the prediction service: the quality of the predictions it published.
 
 Scores every PredictionArray topic of a bag against the recorded scenes and ground truth (see
 nidm_ros.evaluation.analyze for every number), prints a summary, and writes the plots and
 summary.json to the output folder.
 
-Examples:
+Examples
+--------
   nidm analyze recordings/sample
   nidm analyze recordings/run1 --out runs/analysis/run1 --json
+
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 from dataclasses import asdict
+import json
 from pathlib import Path
 
 from nidm_ros.cli import CommandError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `nidm analyze`."""
+    """Add the options of `nidm analyze`."""
     parser.add_argument('bag', type=Path, help='bag folder (or .mcap file) with scenes, ground truth, predictions')
     parser.add_argument('--out', type=Path, default=None,
                         help='folder for the plots and summary.json (default runs/analysis/<bag name>)')

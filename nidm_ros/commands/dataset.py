@@ -5,23 +5,25 @@ The episodes are simulated at once, so a count whose log does not fit in the mem
 `nidm simulate` is refused, with the largest count that fits. --out must name a .npz file; it is
 written atomically, exactly there.
 
-Examples:
+Examples
+--------
   nidm dataset --out data/dataset.npz
   nidm dataset --episodes 50 --seed 1 --out data/small.npz
   nidm dataset --world sumo --out data/dataset_sumo.npz
+
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import time
 from pathlib import Path
+import time
 
 import numpy as np
 
 from nidm_ros.commands.simulate import add_config_arguments, config_from_args, memory_check, output_file
-from nidm_ros.data.dataset import DatasetConfig, build_dataset
+from nidm_ros.data.dataset import build_dataset, DatasetConfig
 from nidm_ros.sim.config import ConfigError
 
 DEFAULT_PATH = Path('data/dataset.npz')

@@ -1,8 +1,10 @@
 """
 Draw one episode as a time-position diagram, each driver coloured by its attention.
 
-Examples:
+Examples
+--------
   nidm plot-episode --seed 2021 --episode 3 --out docs/figures/episode.png
+
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ def plot_episode(log: EpisodeLog, config: SimConfig, path: Path, title: str = ''
     """
     import matplotlib
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
     from matplotlib.collections import LineCollection
+    import matplotlib.pyplot as plt
 
     dt = config.road.dt
     t = np.arange(log.n_steps) * dt
@@ -50,7 +52,9 @@ def plot_episode(log: EpisodeLog, config: SimConfig, path: Path, title: str = ''
         in_ramp_lane = log.lane[0, :-1, v] == RAMP_LANE
         colors = np.where(attending, '#d62728', np.where(
             log.drivers.starts_on_ramp[0, v], np.where(in_ramp_lane, '#ffbb78', '#ff7f0e'), '#1f77b4'))
-        ax.add_collection(LineCollection(segments, colors=colors, linewidths=np.where(in_ramp_lane, 3.0, 1.8)))
+        ax.add_collection(LineCollection(
+            segments,  # type: ignore[arg-type]  # (N, 2, 2): matplotlib takes an array, its stub names Sequence only
+            colors=colors, linewidths=np.where(in_ramp_lane, 3.0, 1.8)))
         ax.annotate(f'{v + 1} (ψ={log.drivers.aggressiveness[0, v]:.2f})', (t[-1], x[-1]), fontsize=7,
                     xytext=(3, 0), textcoords='offset points', va='center')
         decided = np.nonzero(log.merge_decision[0, :, v])[0]

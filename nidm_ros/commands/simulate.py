@@ -6,26 +6,28 @@ runs in bounded memory (with a progress bar). The full log (--out) is held in me
 written: a log larger than MEMORY_LIMIT is refused, with the largest count that fits; so is a
 world whose single step needs more (vehicle_counts of tens of thousands).
 
-Examples:
+Examples
+--------
   nidm simulate --episodes 3 --seed 7
   nidm simulate --world sumo --episodes 3 --seed 7
   nidm simulate --episodes 500 --out runs/episodes.npz --set scenario.ramp_vehicles=2
+
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-from nidm_ros.sim.config import ConfigError, SimConfig, parse_override, with_overrides
+from nidm_ros.sim.config import ConfigError, parse_override, SimConfig, with_overrides
 from nidm_ros.sim.episodes import EpisodeLog
 from nidm_ros.sim.world import MERGED
-from nidm_ros.worlds import WORLDS, simulate
+from nidm_ros.worlds import simulate, WORLDS
 
 MEMORY_LIMIT = 2 * 1024 ** 3
 """Bytes a simulate or dataset command may hold at once (the machine is shared) [B]."""
@@ -87,8 +89,10 @@ def memory_check(config: SimConfig, steps: int, episodes: int, what: str) -> Non
 
 def output_file(path: Path, what: str = '--out') -> Path:
     """
-    Check an output file before any work: it must end in .npz (so the name written is the name
-    given), must not be a folder, and its folder must exist or be creatable.
+    Check an output file before any work.
+
+    It must end in .npz (so the name written is the name given), must not be a folder, and its
+    folder must exist or be creatable.
 
     :raises ConfigError: saying what is wrong with the path.
     """

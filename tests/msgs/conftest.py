@@ -8,7 +8,7 @@ import pytest
 
 @pytest.fixture(scope='session')
 def ros_domain_id() -> str:
-    """A domain id for this test session (Fast DDS allows up to 232)."""
+    """Return a domain id for this test session (Fast DDS allows up to 232)."""
     return str(random.Random(os.getpid()).randrange(150, 232))
 
 

@@ -1,11 +1,11 @@
 """A custom message published by one process is received by another over DDS (localhost only)."""
 
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import rclpy
 from rclpy.context import Context
@@ -16,7 +16,7 @@ from rclpy.signals import SignalHandlerOptions
 from nidm_msgs.msg import PredictionArray, TrafficScene, VehiclePrediction, VehicleState
 
 REPOSITORY = Path(__file__).resolve().parents[2]
-PUBLISHER = '''
+PUBLISHER = """
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from nidm_msgs.msg import PredictionArray, TrafficScene, VehiclePrediction, VehicleState
@@ -45,7 +45,7 @@ except (KeyboardInterrupt, ExternalShutdownException):
 finally:
     node.destroy_node()
     rclpy.try_shutdown()
-'''
+"""
 
 
 def test_custom_messages_cross_processes():

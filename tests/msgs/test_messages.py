@@ -1,7 +1,7 @@
 """The nidm_msgs interface package: built into the venv, fields as documented, CDR round trip."""
 
-import re
 from pathlib import Path
+import re
 
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -24,9 +24,8 @@ EXPECTED_FIELDS = {
         'length': 'float', 'width': 'float', 'samples': 'uint32', 'steps': 'uint32',
         'time_step': 'builtin_interfaces/Duration', 'weights': 'sequence<float>',
         'position': 'sequence<double>', 'lateral': 'sequence<double>',  # float32 turned 1e12 m into 999999995904
-        **{name: 'sequence<float>' for name in (
-            'speed', 'accel', 'attention_leader', 'attention_merger',
-            'desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')},
+        **dict.fromkeys(('speed', 'accel', 'attention_leader', 'attention_merger', 'desired_speed', 'time_headway',
+                         'min_gap', 'max_accel', 'max_decel'), 'sequence<float>'),
         **{f'{name}_summary': 'nidm_msgs/ParameterSummary' for name in (
             'desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel')}},
     'PredictionArray': {'header': 'std_msgs/Header', 'scene_stamp': 'builtin_interfaces/Time',
@@ -34,8 +33,8 @@ EXPECTED_FIELDS = {
                         'compute_time': 'builtin_interfaces/Duration',
                         'predictions': 'sequence<nidm_msgs/VehiclePrediction>'},
     'DriverTruth': {'vehicle_id': 'int64', 'aggressiveness': 'float',
-                    **{name: 'float' for name in ('desired_speed', 'time_headway', 'min_gap', 'max_accel',
-                                                  'max_decel', 'politeness', 'safe_braking', 'accel_threshold')},
+                    **dict.fromkeys(('desired_speed', 'time_headway', 'min_gap', 'max_accel', 'max_decel',
+                                     'politeness', 'safe_braking', 'accel_threshold'), 'float'),
                     'leader_id': 'int64', 'merger_id': 'int64', 'attention_leader': 'float',
                     'attention_merger': 'float'},
     'GroundTruth': {'header': 'std_msgs/Header', 'episode': 'uint32', 'step': 'uint32',

@@ -53,7 +53,7 @@ def test_every_ros_package_the_code_imports_is_declared():
 
 
 def test_nidm_msgs_is_built_before_nidm_ros():
-    """colcon orders packages by build dependencies: nidm_ros's build checks that nidm_msgs is there."""
+    """Colcon orders packages by build dependencies: nidm_ros's build checks that nidm_msgs is there."""
     package = manifest()
     assert 'nidm_msgs' in {d.name for d in package.build_depends}
     assert parse_package(str(REPOSITORY / 'msg_defs' / 'package.xml')).name == 'nidm_msgs'

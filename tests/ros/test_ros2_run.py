@@ -1,15 +1,22 @@
 """The `ros2 run` fallback: ament index lookup, errors as ros2cli words them, exec, hand-over."""
 
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
 from nidm_ros import ros2_run
-from nidm_ros.ros2_run import (AmentPrefixPathNotSet, ExecutableNotFound, MultipleExecutables,
-                               PackageNotFound, executable_path, executable_paths, package_prefix)
+from nidm_ros.ros2_run import (
+    AmentPrefixPathNotSet,
+    executable_path,
+    executable_paths,
+    ExecutableNotFound,
+    MultipleExecutables,
+    package_prefix,
+    PackageNotFound,
+)
 
 REPOSITORY = Path(__file__).resolve().parents[2]
 
@@ -188,8 +195,9 @@ def test_node_executables_run_without_an_activated_environment(name):
     executable = installed() / 'lib' / 'nidm_ros' / name
     first = executable.read_text().splitlines()[0]
     assert first.startswith('#!') and Path(first[2:]).resolve() == Path(sys.executable).resolve(), first
-    env = {'PATH': '/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/tmp'), 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
-           'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '61')}  # no venv on PATH, no VIRTUAL_ENV, no PYTHONPATH
+    # no venv on PATH, no VIRTUAL_ENV, no PYTHONPATH
+    env = {'PATH': '/usr/bin:/bin', 'HOME': os.environ.get('HOME', '/tmp'),
+           'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_DOMAIN_ID': os.environ.get('ROS_DOMAIN_ID', '61')}
     done = subprocess.run([str(executable), '--ros-args', '-p', 'no_such_parameter_type:=[1, a]'], env=env,
                           capture_output=True, text=True, timeout=120)
     # the node starts (imports rclpy and nidm_ros from its own environment) and refuses the argument in one line
@@ -198,7 +206,7 @@ def test_node_executables_run_without_an_activated_environment(name):
 
 
 def test_a_colcon_build_without_nidm_msgs_stops_with_the_fix(tmp_path):
-    """colcon stops at nidm_ros's package.xml and never sees msg_defs/: say so, and how to build both."""
+    """Colcon stops at nidm_ros's package.xml and never sees msg_defs/: say so, and how to build both."""
     prefix = tmp_path / 'install'
     (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages').mkdir(parents=True)
     env = {**os.environ, 'AMENT_PREFIX_PATH': str(prefix)}
