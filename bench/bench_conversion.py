@@ -1,6 +1,7 @@
 """
-Cost of turning one prediction into its PredictionArray, at 6, 20 and 50 vehicles x 20 samples x
-5 s: the node's conversion (nidm_ros.nodes.conversions.prediction_message), its CDR serialisation
+Cost of turning one prediction into its PredictionArray, at 6, 20 and 50 vehicles x 20 samples x 5 s.
+
+Measured: the node's conversion (nidm_ros.nodes.conversions.prediction_message), its CDR serialisation
 and a subscriber's deserialisation, next to the core's predict() of the same scene (what the
 conversion adds to a prediction) and to a baseline conversion measured in the same run.
 
@@ -16,9 +17,9 @@ from __future__ import annotations
 import argparse
 import array
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -30,10 +31,9 @@ VEHICLES = (6, 20, 50)
 
 
 def per_vehicle_conversion(forecast, header, model_name, model_version, compute_time):
-    """The baseline: the same PredictionArray, every vehicle converted alone."""
+    """Build the baseline: the same PredictionArray, every vehicle converted alone."""
     from nidm_msgs.msg import ParameterSummary, PredictionArray, VehiclePrediction
-
-    from nidm_ros.nodes.conversions import IDM_SUMMARY_FIELDS, duration
+    from nidm_ros.nodes.conversions import duration, IDM_SUMMARY_FIELDS
 
     def block(values, code, dtype):
         return array.array(code, np.ascontiguousarray(values, dtype=dtype).ravel().tobytes())
@@ -82,11 +82,11 @@ def main() -> int:
     parser.add_argument('--json', action='store_true')
     args = parser.parse_args()
 
-    import torch
+    from bench_ros_latency import make_scenes
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Header
+    import torch
 
-    from bench_ros_latency import make_scenes
     from nidm_msgs.msg import PredictionArray
     from nidm_ros.nodes.conversions import prediction_message, scene_from_message
     from nidm_ros.nodes.model_files import shipped_model_path
@@ -110,11 +110,13 @@ def main() -> int:
         assert deserialize_message(data, PredictionArray) == deserialize_message(
             serialize_message(baseline_message), PredictionArray), 'the baseline must give the same message'
         row = {'vehicles': len(forecast.vehicles), 'bytes': len(data), 'predict_ms': 1e3 * predict}
-        for name, function in (('convert_ms', lambda: prediction_message(forecast, header, 'nidm', 'bench', 0.0)),
-                               ('baseline_convert_ms',
-                                lambda: per_vehicle_conversion(forecast, header, 'nidm', 'bench', 0.0)),
-                               ('serialize_ms', lambda: serialize_message(ours)),
-                               ('deserialize_ms', lambda: deserialize_message(data, PredictionArray))):
+        # each lambda binds this iteration's values (timed at once, but said explicitly)
+        for name, function in (('convert_ms', lambda forecast=forecast, header=header: prediction_message(
+                                    forecast, header, 'nidm', 'bench', 0.0)),
+                               ('baseline_convert_ms', lambda forecast=forecast, header=header: per_vehicle_conversion(
+                                   forecast, header, 'nidm', 'bench', 0.0)),
+                               ('serialize_ms', lambda ours=ours: serialize_message(ours)),
+                               ('deserialize_ms', lambda data=data: deserialize_message(data, PredictionArray))):
             row[name] = 1e3 * timed(function, args.repeats)
         results[vehicles] = row
     if args.json:
@@ -122,9 +124,10 @@ def main() -> int:
         return 0
     print(f'PredictionArray of the shipped NIDM, {args.samples} samples x {args.horizon_steps} steps (median of '
           f'{args.repeats}; a shared machine: compare the ratios, measured in the same run)')
-    for vehicles, r in results.items():
+    for r in results.values():
         print(f'{r["vehicles"]:3d} vehicles ({r["bytes"] / 1e6:.2f} MB): convert {r["convert_ms"]:.2f} ms '
-              f'(per-vehicle baseline {r["baseline_convert_ms"]:.2f} ms, ratio {r["convert_ms"] / r["baseline_convert_ms"]:.2f}), '
+              f'(per-vehicle baseline {r["baseline_convert_ms"]:.2f} ms, '
+              f'ratio {r["convert_ms"] / r["baseline_convert_ms"]:.2f}), '
               f'serialize {r["serialize_ms"]:.2f} ms, deserialize {r["deserialize_ms"]:.2f} ms; predict() '
               f'{r["predict_ms"]:.1f} ms, conversion + serialisation / predict = '
               f'{(r["convert_ms"] + r["serialize_ms"]) / r["predict_ms"]:.2f}')

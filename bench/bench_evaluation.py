@@ -14,10 +14,10 @@ With `--full` it also times the whole default `nidm evaluate` into runs/bench/ev
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import subprocess
 import sys
 import time
-from dataclasses import replace
 
 import common
 

@@ -27,10 +27,10 @@ import argparse
 import dataclasses
 import json
 import os
+from pathlib import Path
 import statistics
 import sys
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -65,8 +65,9 @@ def histories(seconds: float, history_steps: int = 30, seed: int = TRAINING_SEED
 
 def importance_sampling(policy, channels, rng, samples: int):
     """
-    The baseline: P prior draws (the filter's own initial draws) weighted by the same likelihood, one
-    pass each, and K draws by weight. Returns the ESS of each driver's weights as a share of P.
+    Run the baseline: P prior draws (the filter's own initial draws) weighted by the same likelihood.
+
+    One pass each, and K draws by weight. Returns the ESS of each driver's weights as a share of P.
     """
     from nidm_ros.learning import idm_filter as F
 
@@ -89,8 +90,10 @@ def importance_sampling(policy, channels, rng, samples: int):
 
 def time_filter(policy, windows, samples: int, repeats: int, chunk: int = 6) -> dict:
     """
-    Per-driver seconds of the filter (from the prior: unrelated windows, no warm start) and of the
-    baseline (medians over repeats), and their ESS.
+    Time the filter and the baseline per driver, and return their ESS.
+
+    The seconds are the filter's (from the prior: unrelated windows, no warm start) and the
+    baseline's (medians over repeats).
     """
     filter_times, filter_cpu, baseline_times = [], [], []
     diagnostics, baseline_ess = None, None

@@ -21,8 +21,8 @@ so no implementation reaches 5 ms on a core of about 100 GFLOP/s.
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
+import time
 
 import common
 
@@ -41,14 +41,15 @@ FIRST_SCENE = 40
 def scenes_of(vehicles: int, count: int) -> list:
     """HISTORY + count scenes of one episode with the lead, `vehicles` followers and one ramp car."""
     n = vehicles + 2
-    config = with_overrides(SimConfig(), {'scenario.vehicle_counts': [n], 'scenario.lead_position': max(250.0, 30.0 * n),
+    config = with_overrides(SimConfig(), {'scenario.vehicle_counts': [n],
+                                          'scenario.lead_position': max(250.0, 30.0 * n),
                                           'scenario.steps': FIRST_SCENE + count + 1})
     log = simulate(config, 3, [0])
     return [scene_at(log, 0, t) for t in range(FIRST_SCENE - HISTORY, FIRST_SCENE + count)]
 
 
 def network_flops(policy) -> int:
-    """FLOPs of one row-step of a model's exported step network (0 without one)."""
+    """Count the FLOPs of one row-step of a model's exported step network (0 without one)."""
     import torch
 
     from nidm_ros.data.features import TRACK_CHANNELS
@@ -63,8 +64,10 @@ def network_flops(policy) -> int:
 
 def torch_flops(policy, run) -> int:
     """
-    FLOPs of the torch operations `run()` executes: torch's FlopCounterMode for the products, and
-    2·4·hidden·(inputs + hidden) per row and time step of every nn.LSTM layer, which it does not count.
+    Count the FLOPs of the torch operations `run()` executes.
+
+    torch's FlopCounterMode counts the products, plus 2·4·hidden·(inputs + hidden) per row and time
+    step of every nn.LSTM layer, which it does not count.
     """
     import torch
     from torch.utils.flop_counter import FlopCounterMode
@@ -120,7 +123,11 @@ def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, rep
 
 
 def affordable(model: str, vehicles: int, samples: int, compiled: bool) -> bool:
-    """The LSTM re-encodes its 30-step history at every step: skip where one prediction takes seconds."""
+    """
+    Say whether to time a case: skip where one prediction takes seconds.
+
+    The LSTM re-encodes its 30-step history at every step.
+    """
     rows = vehicles * samples
     return not (model == 'lstm' and rows > 400) and not (not compiled and rows > 4000)
 
@@ -170,7 +177,8 @@ def print_row(model: str, vehicles: int, samples: int, row: dict, machine: dict)
         share = common.peak_share(fast['flops'] / (fast['p50_ms'] / 1e3), machine)
         text += f'p50 {fast["p50_ms"]:8.2f} ms  p90 {fast["p90_ms"]:8.2f} ms  ({100 * share:4.1f} % of peak)'
     if slow:
-        text += f'  | act path p50 {slow["p50_ms"]:8.2f} ms' + (f' ({fast["p50_ms"] / slow["p50_ms"]:.3f}x)' if fast else '')
+        text += (f'  | act path p50 {slow["p50_ms"]:8.2f} ms'
+                 + (f' ({fast["p50_ms"] / slow["p50_ms"]:.3f}x)' if fast else ''))
     if target is not None and fast:
         text += f'  target {target:g} ms {"met" if fast["p50_ms"] <= target else "MISSED"}'
     print(text, flush=True)

@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))  # the source tree
 
 from nidm_ros.evaluation import calibration, metrics  # noqa: E402
-from nidm_ros.evaluation.intervals import BootstrapConfig, bootstrap, paired_bootstrap  # noqa: E402
+from nidm_ros.evaluation.intervals import bootstrap, BootstrapConfig, paired_bootstrap  # noqa: E402
 
 TARGET_S = 1.0
 """Each statistic's bootstrap or simulation for m = 1050, n = 10, T = 100 [s]."""
@@ -43,7 +43,7 @@ def best_of(function: Callable[[], object], repeats: int = 3) -> float:
 
 
 def plain_bootstrap(predicted: np.ndarray, true: np.ndarray, metric: Callable, resamples: int, seed: int = 0) -> None:
-    """The baseline: draw driver indices and recompute the metric on the re-indexed rollouts."""
+    """Run the baseline: draw driver indices and recompute the metric on the re-indexed rollouts."""
     rng = np.random.default_rng(seed)
     m = len(true)
     values = [metric(predicted[index], true[index]) for index in rng.integers(0, m, (resamples, m))]
@@ -51,7 +51,7 @@ def plain_bootstrap(predicted: np.ndarray, true: np.ndarray, metric: Callable, r
 
 
 def literal_calibrated_ks(drivers: int, samples: int, repeats: int, seed: int = 0) -> None:
-    """The baseline: draw truth and samples from one distribution and rank the truth, per repeat."""
+    """Run the baseline: draw truth and samples from one distribution and rank the truth, per repeat."""
     rng = np.random.default_rng(seed)
     for r in range(repeats):
         values = rng.normal(size=(drivers, samples + 1, 1))

@@ -1,6 +1,7 @@
 """
-End-to-end latency of the predictor node over DDS, at 10 Hz next to a CPU-heavy neighbour, the
-highest scene rate it sustains, and its memory under overload.
+End-to-end latency of the predictor node over DDS, its highest scene rate, its memory under overload.
+
+The latency is measured at 10 Hz next to a CPU-heavy neighbour; the rate is the highest it sustains.
 
 Run (after bash scripts/setup.sh, which installs the code it measures; in a shell where
 `. scripts/env.sh` was sourced, or with .venv/bin/python):
@@ -31,13 +32,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
+from pathlib import Path
 import random
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -50,14 +51,14 @@ STREAM_SECONDS = 20.0
 """Length of each 10 Hz stream (200 scenes)."""
 THREAD_VARIABLES = ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'NUMBA_NUM_THREADS')
 """Variables a user would not set: removed from the predictor's environment."""
-NEIGHBOUR = '''
+NEIGHBOUR = """
 import sys, time, torch
 torch.set_num_threads(2)  # a training-like job on both cores
 a, b = torch.randn(512, 512), torch.randn(512, 512)
 end = time.monotonic() + float(sys.argv[1])
 while time.monotonic() < end:
     (a @ b).sum()
-'''
+"""
 
 
 def rss_mib(pid: int) -> float:
@@ -69,7 +70,7 @@ def rss_mib(pid: int) -> float:
 
 
 def make_scenes(vehicles: int, count: int, seed: int):
-    """TrafficScene messages of one simulated episode with this many vehicles (at most 200 steps)."""
+    """Return the TrafficScene messages of one simulated episode with this many vehicles (at most 200 steps)."""
     from nidm_ros.nodes.conversions import scene_message
     from nidm_ros.sim import SimConfig, spawn, step
     from nidm_ros.sim.config import with_overrides
@@ -115,10 +116,10 @@ class Bench:
     """The probe node: publishes scenes, receives predictions and diagnostics."""
 
     def __init__(self):
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from nidm_msgs.msg import PredictionArray, TrafficScene
+        import rclpy
 
+        from nidm_msgs.msg import PredictionArray, TrafficScene
         from nidm_ros.nodes import topics
 
         rclpy.init()
@@ -163,7 +164,7 @@ class Bench:
 
 
 def restamped(scenes, offset_steps: int):
-    """The scenes again with stamps (and steps) moved on, so histories continue across phases."""
+    """Return the scenes again with stamps (and steps) moved on, so histories continue across phases."""
     from rclpy.serialization import deserialize_message, serialize_message
 
     from nidm_msgs.msg import TrafficScene
@@ -199,7 +200,7 @@ def installed_copy_is_current() -> bool:
     import importlib.util
 
     spec = importlib.util.find_spec('nidm_ros')
-    installed = [p for p in (Path(sys.prefix) / 'lib').glob('python*/site-packages/nidm_ros')]
+    installed = list((Path(sys.prefix) / 'lib').glob('python*/site-packages/nidm_ros'))
     if not installed:
         return False
 
@@ -266,7 +267,7 @@ def main() -> int:
         for message in stream[30:30 + args.count]:
             before = len(bench.received)
             bench.publish(message)
-            if not bench.wait_for(lambda: len(bench.received) > before, timeout=30):
+            if not bench.wait_for(lambda before=before: len(bench.received) > before, timeout=30):
                 raise SystemExit('no prediction within 30 s')
             bench.spin(0.005)
         latency = np.array([r[1] for r in bench.received]) * 1e3
@@ -367,7 +368,7 @@ def main() -> int:
           f'{core_ms["p50"]:.1f} ms, p99 {core_ms["p99"]:.1f} ms (DDS and the node add '
           f'{lat["p50"] - core_ms["p50"]:.1f} ms at p50, end-to-end / core = {lat["p50"] / core_ms["p50"]:.2f})')
     generic_ms = results['core_predict_generic_ms']['p50']
-    print(f'  baseline: the core\'s predict() with the generic joint_rollout (fused=False) p50 {generic_ms:.1f} ms; '
+    print(f"  baseline: the core's predict() with the generic joint_rollout (fused=False) p50 {generic_ms:.1f} ms; "
           f'fused / generic = {core_ms["p50"] / generic_ms:.3f}')
     alone, busy = results['stream_10hz_alone'], results['stream_10hz_neighbour']
     for name, row in (('alone (baseline)', alone), ('next to a 2-thread torch matmul loop', busy)):

@@ -26,7 +26,7 @@ import time
 import common
 import numpy as np
 
-from nidm_ros.data.dataset import DatasetConfig, build_dataset
+from nidm_ros.data.dataset import build_dataset, DatasetConfig
 from nidm_ros.sim import SimConfig, simulate, spawn, step, with_overrides
 from nidm_ros.sim.reference import reference_step, vehicles_of
 
@@ -100,8 +100,12 @@ def sumo_rate(config: SimConfig, steps: int = 400) -> float | None:
 
 
 def sized(n: int) -> SimConfig:
-    """Episodes of exactly n vehicles (one on the ramp), the lead far enough ahead that the platoon fits behind it
-    (past the 500 m road if need be: vehicles drive on past its end, in both worlds)."""
+    """
+    Configure episodes of exactly n vehicles (one on the ramp).
+
+    The lead is far enough ahead that the platoon fits behind it (past the 500 m road if need be:
+    vehicles drive on past its end, in both worlds).
+    """
     return with_overrides(SimConfig(), {'scenario.vehicle_counts': [n],
                                         'scenario.lead_position': max(250.0, 30.0 * n)})
 
@@ -149,7 +153,7 @@ def main() -> None:
     print(f'default dataset (500 episodes, built and saved): best {figures["dataset_s"]:.2f} s of 3 '
           f'(target ≤ {TARGETS["dataset_s"]:g} s)')
     print(f'one episode: {single:,.0f} vehicle-steps/s (target ≥ {TARGETS["single_episode"]:,}'
-          + (f'; {single / sumo7:.2f}x SUMO\'s 7-vehicle ramp at {sumo7:,.0f}' if sumo7 else '') + ')')
+          + (f"; {single / sumo7:.2f}x SUMO's 7-vehicle ramp at {sumo7:,.0f}" if sumo7 else '') + ')')
     print(f'batched: {batched:,.0f} vehicle-steps/s (target ≥ {TARGETS["batched"]:,}); about '
           f'{100 * figures["peak_share_batched"]:.1f} % of the one-thread matmul peak (estimated arithmetic)')
     common.write_json(args.json, figures)

@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), '..'))  # the source tree
 
-from nidm_ros.data.dataset import DatasetConfig, build_dataset  # noqa: E402
+from nidm_ros.data.dataset import build_dataset, DatasetConfig  # noqa: E402
 from nidm_ros.sim import MERGED, SimConfig  # noqa: E402
 from nidm_ros.sim.episodes import simulate as simulate_builtin  # noqa: E402
 from nidm_ros.sumo import network_file  # noqa: E402
@@ -41,7 +41,7 @@ def timed(run) -> tuple[float, object]:
 
 
 def world_statistics(log) -> dict[str, float]:
-    """Merges, merge times, attention and braking of a log."""
+    """Return the merges, merge times, attention and braking of a log."""
     exists, ramp = log.drivers.exists, log.drivers.starts_on_ramp & log.drivers.exists
     main = exists & ~log.drivers.starts_on_ramp
     decided = log.merge_decision.any(axis=1) & ramp  # (E, V)
@@ -80,7 +80,7 @@ def main() -> None:
     datasets = {}
     for world in ('builtin', 'sumo'):
         with tempfile.TemporaryDirectory() as tmp:
-            seconds, dataset = timed(lambda: build_dataset(DatasetConfig(world=world)).save(
+            seconds, dataset = timed(lambda world=world: build_dataset(DatasetConfig(world=world)).save(
                 os.path.join(tmp, 'dataset.npz')))
         datasets[world] = round(seconds, 2)
     worlds = {'builtin': world_statistics(logs['builtin']), 'sumo': world_statistics(logs[f'sumo_{cores}_processes'])}

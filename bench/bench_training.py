@@ -17,9 +17,9 @@ from __future__ import annotations
 import argparse
 import math
 import os
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import common
 
@@ -32,7 +32,7 @@ from nidm_ros.learning.batches import WindowData  # noqa: E402
 from nidm_ros.learning.checkpoint import CheckpointError, read_checkpoint  # noqa: E402
 from nidm_ros.learning.objective import LossContext, Objective  # noqa: E402
 from nidm_ros.learning.registry import build_policy, default_config  # noqa: E402
-from nidm_ros.learning.train import TrainConfig, train  # noqa: E402
+from nidm_ros.learning.train import train, TrainConfig  # noqa: E402
 
 AUTHORS_SECONDS_PER_BATCH = 0.50
 """The authors' TensorFlow NIDM on this kind of machine: 0.50 s per batch of 512 (upstream-facts §4)."""
@@ -109,7 +109,7 @@ def main() -> int:
     prior = min(config.prior_val_windows, n_val) if args.model in ('nidm', 'cvae') else 0
     epoch_seconds = steps_per_epoch * step_seconds + (n_val + prior) / val_rate
     print(f'training:   {train_rate:7.0f} windows/s  ({step_seconds:.3f} s per batch of {config.batch_size}; '
-          f'the authors\' TensorFlow code: {AUTHORS_SECONDS_PER_BATCH:.2f} s)')
+          f"the authors' TensorFlow code: {AUTHORS_SECONDS_PER_BATCH:.2f} s)")
     print(f'validation: {val_rate:7.0f} windows/s')
     print(f'projected wall time of `nidm train --model {args.model} --epochs {config.epochs}`: '
           f'{config.epochs * epoch_seconds / 60:.1f} min ({epoch_seconds:.0f} s per epoch)')
@@ -135,7 +135,7 @@ def sweep(objective, optimiser, data, context, batch_sizes, info_machine) -> lis
         torch.set_num_threads(threads)
         peak = common.matmul_peak(threads)
         for batch in batch_sizes:
-            def step():
+            def step(batch=batch):  # bound now: timed in this iteration only
                 index = data.train_index[torch.randint(len(data.train_index), (batch,), generator=generator)]
                 loss = objective(data.batch(index), context)['loss']
                 optimiser.zero_grad()

@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import platform
 import statistics
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,7 +22,7 @@ if str(ROOT) not in sys.path:
 
 
 def cpu_model() -> str:
-    """The processor's model name (/proc/cpuinfo), or what platform knows."""
+    """Return the processor's model name (/proc/cpuinfo), or what platform knows."""
     try:
         for line in Path('/proc/cpuinfo').read_text().splitlines():
             if line.startswith('model name'):
@@ -50,7 +50,7 @@ def matmul_peak(threads: int = 1, size: int = 1024, repeats: int = 10) -> float:
 
 
 def machine(peak: bool = True) -> dict[str, Any]:
-    """The machine the figures were measured on."""
+    """Describe the machine the figures were measured on."""
     import numba
     import numpy
     import torch
@@ -70,7 +70,7 @@ def print_machine(info: dict[str, Any]) -> None:
 
 
 def peak_share(flops_per_second: float, info: dict[str, Any]) -> float:
-    """The share of the machine's measured one-thread matmul peak that a rate of FLOPs reaches."""
+    """Return the share of the machine's measured one-thread matmul peak that a rate of FLOPs reaches."""
     return flops_per_second / (info['matmul_peak_gflops_1_thread'] * 1e9)
 
 

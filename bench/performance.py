@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import common
 
@@ -57,13 +57,13 @@ def simulator_section(f: dict) -> list[str]:
     single = f['episodes']['1']['step']
     return ['## Simulator', '', f'`.venv/bin/python bench/bench_simulator.py` — vehicle-steps per second on one core; '
             f'the per-vehicle Python reference step runs at {ref:,.0f}' +
-            (f', libsumo\'s `simulationStep` on the 7-vehicle ramp at {sumo7:,.0f}' if sumo7 else '') + '.', '',
+            (f", libsumo's `simulationStep` on the 7-vehicle ramp at {sumo7:,.0f}" if sumo7 else '') + '.', '',
             *_table(['episodes', '`step()` from Python', '`simulate()` (spawn + compiled loop)', 'compiled loop alone',
                      'loop / reference'], rows),
             *_table(['vehicles per episode', 'one episode, `step()`', '100 episodes, `step()`', 'SUMO, one episode',
                      'ours / SUMO'], sizes),
             f'Targets: one episode ≥ 500,000 (measured {single:,.0f}' +
-            (f', {single / sumo7:.2f}x SUMO\'s ramp' if sumo7 else '') +
+            (f", {single / sumo7:.2f}x SUMO's ramp" if sumo7 else '') +
             f'); batched ≥ 5,000,000 (best {max(r["episode_loop"] for r in f["episodes"].values()):,.0f}); '
             f'default dataset ≤ 1 s (measured {f["dataset_s"]:.2f} s). The simulator is no matmul: by an estimate of '
             f'its arithmetic it reaches {100 * f["peak_share_batched"]:.1f} % of the matmul peak.', '']
@@ -78,7 +78,7 @@ def inference_section(f: dict) -> list[str]:
                          f'{fast["p90_ms"]:.2f}' if fast else '–', f'{slow["p50_ms"]:.2f}' if slow else '–',
                          f'{fast["p50_ms"] / slow["p50_ms"]:.2f}' if fast and slow else '–'])
     return ['## Prediction', '', '`.venv/bin/python bench/bench_inference.py` — `ScenePredictor.predict` on one core, '
-            '5 s horizon, scenes of one episode during the merge; the baseline is the model\'s `act` in torch at '
+            "5 s horizon, scenes of one episode during the merge; the baseline is the model's `act` in torch at "
             'every step (`fused: false`), in the same run.', '',
             *_table(['model', 'vehicles × samples', 'p50 [ms]', 'p90 [ms]', 'act path p50 [ms]', 'ratio'], rows),
             'Targets (6 × 20 p50): NIDM ≤ 1.5 ms, every other model ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms.', '']
@@ -109,7 +109,7 @@ def ros_section(f: dict) -> list[str]:
 
 
 def figure(figures: dict, path: Path) -> Path | None:
-    """Simulator rate against episodes and vehicles, prediction latency against vehicles."""
+    """Plot the simulator rate against episodes and vehicles, prediction latency against vehicles."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -153,7 +153,7 @@ def main() -> None:
         run_all(args.run or list(BENCHES))
     figures = load()
     machine = next(iter(figures.values()))['machine'] if figures else common.machine(peak=False)
-    lines = ['# Performance', '', 'Written by `.venv/bin/python bench/performance.py` from the benchmarks\' JSON '
+    lines = ['# Performance', '', "Written by `.venv/bin/python bench/performance.py` from the benchmarks' JSON "
              '(`--run` runs them first). Measured on: ' + f'{machine["cpu"]}, {machine["cores"]} cores, load average '
              f'{machine["load_average"]} at the start, one-thread float32 matmul peak '
              f'{machine.get("matmul_peak_gflops_1_thread", "?")} GFLOP/s. Timings move with the load of a shared '

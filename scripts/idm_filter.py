@@ -29,9 +29,9 @@ import dataclasses
 import itertools
 import json
 import os
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from nidm_ros.data.dataset import DatasetConfig, build_dataset  # noqa: E402
+from nidm_ros.data.dataset import build_dataset, DatasetConfig  # noqa: E402
 from nidm_ros.learning.idm_filter import IDMFilter, IDMFilterConfig  # noqa: E402
 from nidm_ros.sim.config import IDM_PARAMETERS, SimConfig  # noqa: E402
 
@@ -102,8 +102,12 @@ have) keeps them wider than the truth's spread for every σ the budget allows (t
 
 
 def calibrated(row: dict, tolerance: float) -> bool:
-    """Whether a row's outside shares (at CALIBRATED_HORIZONS_S) and mean θ coverage are each within `tolerance` of
-    their calibrated values."""
+    """
+    Say whether a row is calibrated.
+
+    It is when its outside shares (at CALIBRATED_HORIZONS_S) and mean θ coverage are each within
+    `tolerance` of their calibrated values.
+    """
     outside_ok = all(abs(row['outside_share'][h] - row['calibrated_outside_share']) <= tolerance
                      for h in CALIBRATED_HORIZONS_S)
     coverage = np.mean(list(row['theta_coverage_90'].values()))
@@ -111,14 +115,14 @@ def calibrated(row: dict, tolerance: float) -> bool:
 
 
 def choose(rows: list[dict], budget_ms: float, tolerance: float) -> dict | None:
-    """The rule: within the budget and calibrated, the lowest RWSE at 10 s."""
+    """Choose by the rule: within the budget and calibrated, the lowest RWSE at 10 s."""
     eligible = [r for r in rows if r['filter_cpu_ms_per_driver'] <= budget_ms and calibrated(r, tolerance)
                 and r['failed'] == 0]
     return min(eligible, key=lambda r: r['rwse_position'][str(HORIZONS_S[-1])]) if eligible else None
 
 
 def table(rows: list[dict], chosen: dict | None, tolerance: float) -> str:
-    """The search as a Markdown table."""
+    """Return the search as a Markdown table."""
     h = [str(s) for s in HORIZONS_S]
     head = ('| σ [m/s²] | P | moves | RWSE 1 / 3 / 5 / 10 s [m] | outside 1 / 3 / 5 / 10 s [%] | '
             'θ in 90 % (v_des, T, d_min, a_max, b_max) [%] | collisions | ms / driver (CPU) | likelihood rows '
@@ -139,8 +143,9 @@ def table(rows: list[dict], chosen: dict | None, tolerance: float) -> str:
 
 
 def search(args: argparse.Namespace) -> int:
-    from nidm_ros.evaluation.closed_loop import ProtocolConfig, select_episodes
     from tqdm import tqdm
+
+    from nidm_ros.evaluation.closed_loop import ProtocolConfig, select_episodes
 
     torch.set_num_threads(1)
     sim_config = SimConfig()
