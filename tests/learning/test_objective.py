@@ -31,11 +31,12 @@ def test_a_rollout_loss_that_cannot_train_is_refused(fields, words):
         RolloutLossConfig(**fields)
 
 
-def test_a_training_configuration_without_the_rollout_loss_takes_its_defaults():
-    # checkpoints written before the rollout loss was configurable hold no such field
+def test_a_training_configuration_from_before_the_rollout_loss_reads_back_as_the_huber_recipe():
+    # checkpoints written before the rollout loss was configurable hold no such field: they were trained with
+    # the Huber recipe and validated on every validation window
     old = {k: v for k, v in dataclasses.asdict(TrainConfig(epochs=3)).items() if k not in ('rollout_loss',
                                                                                           'calibration_holdout')}
-    assert TrainConfig.of_mapping(old) == TrainConfig(epochs=3)
+    assert TrainConfig.of_mapping(old) == TrainConfig(epochs=3, rollout_loss=HUBER_ONLY, calibration_holdout=0.0)
     assert TrainConfig.of_mapping({'rollout_loss': {'score': 'energy'}}).rollout_loss.score == 'energy'
 
 
