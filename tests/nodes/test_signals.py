@@ -53,7 +53,8 @@ def test_every_received_message_is_in_the_closed_bag(tmp_path, start_node, probe
     assert reader.expected_message_count == reader.message_count == 2 * COUNT + 5
     assert {name: t.message_count for name, t in reader.topics.items()} == {
         '/nidm/scene': COUNT, '/nidm/ground_truth': COUNT, '/nidm/cvae/predictions': 5,
-        '/nidm/predictions': 0}  # subscribed from the start, so the first predictions are never missed
+        '/nidm/predictions': 0,  # subscribed from the start, so the first predictions are never missed
+        '/nidm/world': 0}  # and the simulator's latched world (no simulator here)
     assert reader.topics['/nidm/cvae/predictions'].type_name == topics.PREDICTIONS_TYPE
 
 
