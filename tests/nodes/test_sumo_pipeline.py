@@ -153,4 +153,8 @@ def test_replay_plays_the_sumo_sample_with_its_world(start_node, probe):
     probe.spin_until(lambda: not replay.running(), timeout=90, what='the end of the replay')
     assert replay.process.returncode == 0, replay.output
     probe.spin_for(0.5)
-    assert len(scenes) == 400 and json.loads(worlds[0].data)['world'] == 'sumo'
+    # every recorded scene (stamps k * 0.1 s, 2 episodes of 200 steps) arrives; another session's publisher on
+    # the same randomly drawn domain may add its own, so the test asks for a superset
+    stamps = {s.header.stamp.sec * 1_000_000_000 + s.header.stamp.nanosec for s in scenes}
+    assert stamps >= {k * 100_000_000 for k in range(400)}
+    assert any(json.loads(w.data)['world'] == 'sumo' for w in worlds)
