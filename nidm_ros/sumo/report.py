@@ -133,9 +133,21 @@ def _transfer_sentences(runs: dict[str, dict]) -> list[str]:
     if f_rwse and n_rwse:
         lines.append(f'- **The misspecified filter:** in SUMO the idm_filter reaches {f_rwse:.2f} m at 5 s against '
                      f"NIDM's {n_rwse:.2f} m (transfer); "
-                     + ('knowing the IDM prior still beats learning it.' if f_rwse < n_rwse
-                        else 'the learned NIDM beats the filter whose prior is now wrong.'))
+                     + _filter_verdict(transfer))
     return lines
+
+
+def _filter_verdict(transfer: dict) -> str:
+    """Whether NIDM or the misspecified filter is better in SUMO, by the paired comparison's 95 % interval."""
+    comparison = transfer['groups'].get(HEADLINE, {}).get('comparisons', {}).get('nidm_vs_idm_filter')
+    if comparison is None:
+        return 'no paired comparison of the two was run.'
+    i = step_index(pooled(transfer, HEADLINE, 'nidm'), 5)
+    d = comparison['rwse_position']['difference']['estimate'][i]
+    if not comparison['rwse_position']['significant'][i]:
+        return 'the two are not significantly different: knowing a wrong IDM prior is worth as much as learning it.'
+    return ('knowing the IDM prior still beats learning it, even where the prior is wrong.' if d > 0
+            else 'the learned NIDM beats the filter whose prior is now wrong.')
 
 
 def intro(result: dict, command: str) -> list[str]:
