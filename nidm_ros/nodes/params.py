@@ -20,23 +20,26 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+from functools import lru_cache
 import inspect
 import math
 import textwrap
 import typing
-from functools import lru_cache
-from typing import Any, Callable, Generic, Iterable, TypeVar
+from typing import Any, Callable, Generic, Iterable, TYPE_CHECKING, TypeVar
 
 from nidm_ros import configuration
 from nidm_ros.configuration import ConfigError
 
-Config = TypeVar('Config')
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+Config = TypeVar('Config', bound='DataclassInstance')
 
 
 @lru_cache(maxsize=None)
 def field_docs(cls: type) -> dict[str, str]:
     """
-    The attribute docstrings of a dataclass (the string literal under each field), by field name.
+    Return the attribute docstrings of a dataclass (the string literal under each field), by field name.
 
     :param cls: a dataclass.
     :return: field name -> its docstring, joined into one line ('' where the source cannot be read).
@@ -56,7 +59,7 @@ def field_docs(cls: type) -> dict[str, str]:
 
 
 def scalar_fields(cls: type) -> list[dataclasses.Field]:
-    """The fields of a dataclass that map onto ROS parameter types (numbers, text, flags, lists)."""
+    """Return the fields of a dataclass that map onto ROS parameter types (numbers, text, flags, lists)."""
     fields = []
     for f in dataclasses.fields(cls):
         default = _default(f)
@@ -181,9 +184,10 @@ def declare_config(node: Any, cls: type[Config], prefix: str = '', base: Config 
 
 def coerce(name: str, default: Any, value: Any) -> Any:
     """
-    Convert a parameter value to the type of the field's default (nidm_ros.configuration.coerce,
-    with what ROS parameters add: an empty list arrives as None, and one name may stand for a
-    list of names).
+    Convert a parameter value to the type of the field's default.
+
+    This is nidm_ros.configuration.coerce, with what ROS parameters add: an empty list arrives as
+    None, and one name may stand for a list of names.
 
     :param name: the parameter, for the error message.
     :param default: the field's default value (its type is the target type).
@@ -213,11 +217,11 @@ def _validated(config: Config) -> Config:
 
 
 def _parameter_type(hint: Any, default: Any):
-    """The rclpy Parameter.Type of a field (from its type hint where the default is an empty list)."""
+    """Return the rclpy Parameter.Type of a field (from its type hint where the default is an empty list)."""
     from rclpy.parameter import Parameter
 
     if isinstance(default, tuple):
-        element = next(iter(typing.get_args(hint)), None) if hint is not None else None
+        element: Any = next(iter(typing.get_args(hint)), None) if hint is not None else None
         if default:
             element = type(default[0])
         return {bool: Parameter.Type.BOOL_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
@@ -228,11 +232,9 @@ def _parameter_type(hint: Any, default: Any):
 def _default(f: dataclasses.Field) -> Any:
     if f.default is not dataclasses.MISSING:
         return f.default
-    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-        return f.default_factory()  # type: ignore[misc]
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
     return None
-
-
 
 
 def require(owner: str, name: str, value: float, low: float, high: float, unit: str = '') -> None:
