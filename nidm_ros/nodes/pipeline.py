@@ -1,7 +1,8 @@
 """
-The pipeline as processes: the evaluator, the predictor and the simulator started in that order,
-each with its output in a log file, and stopped with SIGINT once the simulator has run its
-episodes (the evaluator then closes its bag with everything it received).
+Run the pipeline as processes: the evaluator, the predictor and the simulator, in that order.
+
+Each node has its output in a log file, and all are stopped with SIGINT once the simulator has
+run its episodes (the evaluator then closes its bag with everything it received).
 
 One description serves `nidm demo`, the node tests and the launch file (which takes START_ORDER
 and simulator_waits from here). This module starts processes and never imports rclpy.
@@ -9,12 +10,12 @@ and simulator_waits from here). This module starts processes and never imports r
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 START_ORDER = ('evaluator', 'predictor', 'simulator')
@@ -37,9 +38,10 @@ class PipelineError(RuntimeError):
 
 def simulator_waits(recording: bool) -> dict[str, int]:
     """
-    The simulator's wait parameters for a pipeline: its first scene waits for the predictor (and,
-    when recording, the evaluator) on the scenes and for the evaluator on the ground truth, so a
-    bag holds every step from the first.
+    Return the simulator's wait parameters for a pipeline.
+
+    Its first scene waits for the predictor (and, when recording, the evaluator) on the scenes and
+    for the evaluator on the ground truth, so a bag holds every step from the first.
     """
     return {'wait_for_subscribers': 2 if recording else 1,
             'wait_for_ground_truth_subscribers': 1 if recording else 0}
@@ -67,8 +69,10 @@ def ros_arguments(parameters: dict[str, Any]) -> list[str]:
 
 def node_command(name: str, parameters: dict[str, Any], ros2: str | None = None) -> list[str]:
     """
-    The command line of a node: `ros2 run nidm_ros <name> --ros-args ...` when a ros2 command is
-    given (as the README starts nodes), else this interpreter's `python -m nidm_ros.nodes.<name>`.
+    Return the command line of a node.
+
+    It is `ros2 run nidm_ros <name> --ros-args ...` when a ros2 command is given (as the README
+    starts nodes), else this interpreter's `python -m nidm_ros.nodes.<name>`.
     """
     start = [ros2, 'run', 'nidm_ros', name] if ros2 else [sys.executable, '-m', f'nidm_ros.nodes.{name}']
     return start + ros_arguments(parameters)
@@ -141,7 +145,7 @@ class PipelineRun:
     codes: dict[str, int] = field(default_factory=dict)
 
     def closed_bag(self) -> str | None:
-        """What the evaluator said it closed ('<path> (<n> messages ...)'), None without one."""
+        """Return what the evaluator said it closed ('<path> (<n> messages ...)'), None without one."""
         evaluator = self.nodes.get('evaluator')
         lines = evaluator.output.splitlines() if evaluator else []
         return next((line.split('closed ', 1)[1] for line in lines if 'closed ' in line), None)
@@ -163,13 +167,14 @@ def run_pipeline(logs: Path, env: dict[str, str], *, simulator: dict[str, Any], 
     :param say: called with a line for each node started.
     :return: the nodes and their exit codes (PipelineError when a node fails to start or finish).
     """
-    parameters = {'evaluator': evaluator, 'predictor': predictor,
-                  'simulator': _simulator_parameters(simulator, evaluator is not None, predictor is not None)}
-    simulated = sim_seconds(parameters['simulator'])
+    simulator_parameters = _simulator_parameters(simulator, evaluator is not None, predictor is not None)
+    parameters = {'evaluator': evaluator, 'predictor': predictor, 'simulator': simulator_parameters}
+    simulated = sim_seconds(simulator_parameters)
     run = PipelineRun()
     try:
         for name in START_ORDER:
-            if parameters[name] is None:
+            node_parameters = parameters[name]
+            if node_parameters is None:
                 continue
             if name == 'simulator':
                 for started in run.nodes.values():
@@ -177,7 +182,7 @@ def run_pipeline(logs: Path, env: dict[str, str], *, simulator: dict[str, Any], 
                 if evaluator is not None and predictor is not None and evaluator.get('record_predictions', True):
                     # the bag holds the predictions from the first scene on
                     run.nodes['evaluator'].wait_for_output(RECORDING_PREDICTIONS, timeout=start_timeout)
-            node = NodeProcess(name, node_command(name, parameters[name], ros2),
+            node = NodeProcess(name, node_command(name, node_parameters, ros2),
                                logs / f'{name}_{time.monotonic_ns()}.log', env, cwd)
             run.nodes[name] = node
             say(f'started {name} (pid {node.process.pid})')
@@ -195,8 +200,10 @@ def run_pipeline(logs: Path, env: dict[str, str], *, simulator: dict[str, Any], 
 
 def sim_seconds(parameters: dict[str, Any]) -> float:
     """
-    Wall-clock seconds the simulator's episodes take at its real-time factor (0: as fast as
-    possible); `episodes` (>= 1) and `real_time_factor` must be among the parameters.
+    Return the wall-clock seconds the simulator's episodes take at its real-time factor.
+
+    A real-time factor of 0 runs as fast as possible; `episodes` (>= 1) and `real_time_factor`
+    must be among the parameters.
     """
     from nidm_ros.sim.config import RoadConfig, ScenarioConfig
 
