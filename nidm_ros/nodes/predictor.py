@@ -1,6 +1,7 @@
 """
-The predictor node: K sampled 5 s futures of every vehicle of each scene, jointly, with a
-shipped model (NIDM by default), with attention and IDM parameter estimates.
+Run the predictor node: K sampled 5 s futures of every vehicle of each scene, jointly.
+
+It predicts with a shipped model (NIDM by default), with attention and IDM parameter estimates.
 
 Subscribes to nidm/scene (nidm_msgs/TrafficScene) and nidm/merge_plan (nidm_msgs/MergePlan,
 optional: the planner's candidate trajectory of the merging vehicle). Publishes
@@ -26,35 +27,42 @@ samples, horizon_steps, max_vehicles, seed, fused) and of PredictorOptions below
 horizon_steps, max_vehicles, seed and the marker, diagnostics and frame settings can be changed
 while it runs (``ros2 param set``); model, checkpoint, fused and threads are read only.
 
-Examples:
+Examples
+--------
   ros2 run nidm_ros predictor
   ros2 run nidm_ros predictor --ros-args -p model:=cvae -p samples:=10
   ros2 run nidm_ros predictor --ros-args -p checkpoint:=/path/to/model.pt
+
 """
 
 from __future__ import annotations
 
 import collections
+from dataclasses import dataclass
 import os
 import sys
 import threading
 import time
-from dataclasses import dataclass
 
 import rclpy
 from rclpy.node import Node
 
+from nidm_ros.configuration import Validated
 from nidm_ros.nodes import topics
-from nidm_ros.nodes.conversions import (diagnostic_status, markers_message, plan_from_message, prediction_message,
-                                        scene_from_message)
+from nidm_ros.nodes.conversions import (
+    diagnostic_status,
+    markers_message,
+    plan_from_message,
+    prediction_message,
+    scene_from_message,
+)
 from nidm_ros.nodes.diagnostics import PredictorStatistics
-from nidm_ros.nodes.runtime import run_node
 from nidm_ros.nodes.model_files import resolve_checkpoint
 from nidm_ros.nodes.params import ConfigParameters, require
+from nidm_ros.nodes.runtime import run_node
 from nidm_ros.prediction.scene import check_plan
 from nidm_ros.prediction.service import MAX_HORIZON_STEPS, MAX_SAMPLES, PredictorConfig, ScenePredictor
 from nidm_ros.sim.config import ConfigError
-from nidm_ros.configuration import Validated
 
 INBOX = 200
 """Scenes queued for the worker at most (20 s at 10 Hz); beyond, the oldest are dropped."""
@@ -118,8 +126,9 @@ class PredictorNode(Node):
         self._stop = threading.Event()
 
         from diagnostic_msgs.msg import DiagnosticArray
-        from nidm_msgs.msg import MergePlan, PredictionArray, TrafficScene
         from visualization_msgs.msg import MarkerArray
+
+        from nidm_msgs.msg import MergePlan, PredictionArray, TrafficScene
         self._DiagnosticArray = DiagnosticArray
         self._predictions = self.create_publisher(PredictionArray, topics.PREDICTIONS, topics.prediction_qos())
         self._markers = self.create_publisher(MarkerArray, topics.MARKERS, topics.prediction_qos())
@@ -135,16 +144,16 @@ class PredictorNode(Node):
 
     @property
     def config(self) -> PredictorConfig:
-        """The model settings in force."""
+        """Return the model settings in force."""
         return self._model.config
 
     @property
     def options(self) -> PredictorOptions:
-        """The node settings in force."""
+        """Return the node settings in force."""
         return self._settings.config
 
     def _apply_model(self, config: PredictorConfig) -> None:
-        """A run-time change of samples, horizon_steps, max_vehicles or seed: the next prediction uses it."""
+        """Apply a run-time change of samples, horizon_steps, max_vehicles or seed: the next prediction uses it."""
         with self._lock:
             self.core.config = config
         self.get_logger().info(f'now {config.samples} samples x {config.horizon_steps} steps, '
@@ -170,11 +179,12 @@ class PredictorNode(Node):
 
     def _count_missed(self, sequence: int | None) -> None:
         """
-        Count the scenes that never reached this node, from the publisher's sequence numbers (1, 2,
-        ...; lock held): a gap was lost on the way (a queue overflowed); a first number above 1 is a
-        publisher whose first scenes went out before it matched this subscription (it started
-        earlier, or restarted). With several publishers on the topic the numbers interleave, so
-        nothing is counted.
+        Count the scenes that never reached this node, from the publisher's sequence numbers.
+
+        The numbers run 1, 2, ... (lock held): a gap was lost on the way (a queue overflowed); a
+        first number above 1 is a publisher whose first scenes went out before it matched this
+        subscription (it started earlier, or restarted). With several publishers on the topic the
+        numbers interleave, so nothing is counted.
         """
         if not sequence or self._scenes.get_publisher_count() > 1:
             return
