@@ -22,35 +22,37 @@ nidm/world, latched, which the evaluator records into the bag's metadata.
 real_time_factor, frame_id, on_finish and linger can be changed while it runs (``ros2 param
 set``); every other parameter is read only.
 
-Examples:
+Examples
+--------
   ros2 run nidm_ros simulator
   ros2 run nidm_ros simulator --ros-args -p episodes:=3 -p real_time_factor:=10.0 -p vehicle_counts:=[6]
   ros2 run nidm_ros simulator --ros-args -p world:=sumo
   ros2 run nidm_ros simulator --ros-args --params-file nidm_ros/sumo/network/long_ramp/long_ramp.yaml \
       -p sumo_config:=nidm_ros/sumo/network/long_ramp/long_ramp.sumocfg
+
 """
 
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import json
 import sys
 import time
-from dataclasses import dataclass
 
-from nidm_msgs.msg import GroundTruth, TrafficScene
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMessage
 from std_msgs.msg import String
 
-from nidm_ros.nodes import topics
-from nidm_ros.nodes.conversions import VEHICLE_ID_STRIDE, ground_truth_message, scene_message, set_stamp
-from nidm_ros.nodes.runtime import run_node
-from nidm_ros.nodes.params import ConfigParameters, declare_config, require
-from nidm_ros.sim.config import ConfigError, RoadConfig, ScenarioConfig, SimConfig
+from nidm_msgs.msg import GroundTruth, TrafficScene
 from nidm_ros.configuration import Validated
+from nidm_ros.nodes import topics
+from nidm_ros.nodes.conversions import ground_truth_message, scene_message, set_stamp, VEHICLE_ID_STRIDE
+from nidm_ros.nodes.params import ConfigParameters, declare_config, require
+from nidm_ros.nodes.runtime import run_node
+from nidm_ros.sim.config import ConfigError, RoadConfig, ScenarioConfig, SimConfig
 from nidm_ros.sumo.config import SumoScenario
 from nidm_ros.worlds import check_world, open_world
 
@@ -118,7 +120,7 @@ class SimulatorOptions(Validated):
 
     def period(self, dt: float) -> float:
         """
-        The timer period for a step of dt seconds [s].
+        Return the timer period for a step of dt seconds [s].
 
         :raises ConfigError: when it is outside MIN_PERIOD..MAX_PERIOD.
         """
@@ -172,7 +174,7 @@ class SimulatorNode(Node):
 
     @property
     def options(self) -> SimulatorOptions:
-        """The options in force (real_time_factor and the others that may change at run time)."""
+        """Return the options in force (real_time_factor and the others that may change at run time)."""
         return self._option_parameters.config
 
     def _rate_text(self) -> str:
@@ -180,7 +182,7 @@ class SimulatorNode(Node):
         return 'as fast as possible' if rate == 0 else f'{rate:g}x real time'
 
     def _apply(self, options: SimulatorOptions) -> None:
-        """A run-time change (already validated): a new real_time_factor restarts the timer."""
+        """Apply a run-time change (already validated): a new real_time_factor restarts the timer."""
         if self._done:
             return
         period = options.period(self.config.road.dt)
@@ -227,7 +229,8 @@ class SimulatorNode(Node):
         for publisher, wanted in ((self._scene, self.options.wait_for_subscribers),
                                   (self._truth, self.options.wait_for_ground_truth_subscribers)):
             if publisher is not None and publisher.get_subscription_count() < wanted:
-                missing.append(f'{publisher.get_subscription_count()} of {wanted} subscribers on {publisher.topic_name}')
+                missing.append(f'{publisher.get_subscription_count()} of {wanted} subscribers '
+                               f'on {publisher.topic_name}')
         if not missing:
             return True
         if time.monotonic() - self._waiting_since > self.options.wait_timeout:

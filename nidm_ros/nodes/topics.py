@@ -58,7 +58,11 @@ def scene_qos() -> QoSProfile:
 
 
 def world_qos() -> QoSProfile:
-    """The simulator's world description: reliable, transient local, keep last 1 (a late subscriber gets it)."""
+    """
+    Return the QoS of the simulator's world description.
+
+    Reliable, transient local, keep last 1 (a late subscriber gets it).
+    """
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
