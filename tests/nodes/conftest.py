@@ -9,10 +9,10 @@ parallel sessions never see each other and nothing leaves the machine.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import random
 import signal
 import sys
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -22,7 +22,7 @@ from tests.nodes.helpers import NodeProcess, Probe
 
 @pytest.fixture(scope='session', autouse=True)
 def ros_domain():
-    """This session's ROS domain (random 1-100), with discovery kept on localhost."""
+    """Set this session's ROS domain (random 1-100), with discovery kept on localhost."""
     saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'AMENT_PREFIX_PATH')}
     domain = str(random.SystemRandom().randint(1, 100))
     os.environ['ROS_DOMAIN_ID'] = domain
@@ -39,7 +39,11 @@ def ros_domain():
 
 @pytest.fixture
 def start_node(tmp_path):
-    """start_node(name, **parameters) -> NodeProcess; every node still running is stopped (SIGINT) after the test."""
+    """
+    Return a function that starts a node: start(name, **parameters) returns a NodeProcess.
+
+    Every node still running is stopped (SIGINT) after the test.
+    """
     started: list[NodeProcess] = []
 
     def start(name: str, command: list[str] | None = None, **parameters: Any) -> NodeProcess:
@@ -54,7 +58,7 @@ def start_node(tmp_path):
 
 @pytest.fixture
 def probe():
-    """A Probe, closed after the test."""
+    """Yield a Probe, closed after the test."""
     node = Probe()
     yield node
     node.close()
@@ -62,10 +66,10 @@ def probe():
 
 @pytest.fixture(scope='session')
 def checkpoint(tmp_path_factory) -> Path:
-    """An untrained NIDM checkpoint of the current format (loads like a shipped model, in a second)."""
+    """Return an untrained NIDM checkpoint of the current format (loads like a shipped model, in a second)."""
     import dataclasses
 
-    from nidm_ros.data.dataset import DatasetConfig, build_dataset
+    from nidm_ros.data.dataset import build_dataset, DatasetConfig
     from nidm_ros.learning.checkpoint import save_checkpoint
     from nidm_ros.learning.registry import build_policy, default_config
     from nidm_ros.learning.train import TrainConfig
@@ -80,5 +84,3 @@ def checkpoint(tmp_path_factory) -> Path:
                     scaler=dataset.scaler, sim_config=sim,
                     dataset={'seed': 3, 'config': dataclasses.asdict(dataset.config)}, metrics={})
     return path
-
-

@@ -1,6 +1,8 @@
 """
-What the node tests share: node processes started as the README starts them, a probe node in the
-test process, scenes made by the simulator core, `ros2 param set`.
+Share what the node tests need: node processes, a probe node, simulator scenes, `ros2 param set`.
+
+The node processes are started as the README starts them, the probe node runs in the test
+process, and the scenes are made by the simulator core.
 
 Nodes start as `ros2 run nidm_ros <name> --ros-args ...` (the installed executable in
 lib/nidm_ros, here through the ros2 fallback), with the source tree first on PYTHONPATH so that
@@ -12,10 +14,10 @@ The session's ROS_DOMAIN_ID and ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST come fro
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import shutil
 import sys
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import pytest
@@ -32,7 +34,7 @@ __all__ = ['REPOSITORY', 'START_TIMEOUT', 'NodeProcess', 'Probe', 'node_command'
 
 
 def node_environment(**extra: str) -> dict[str, str]:
-    """The environment of a node process: this session's domain, localhost discovery, the source tree."""
+    """Return the environment of a node process: this session's domain, localhost discovery, the source tree."""
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=os.environ['ROS_DOMAIN_ID'], ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(REPOSITORY) + os.pathsep + env.get('PYTHONPATH', ''), PYTHONUNBUFFERED='1')
@@ -41,8 +43,9 @@ def node_environment(**extra: str) -> dict[str, str]:
 
 
 def ros2() -> str:
-    """The `ros2` command: on PATH (scripts/env.sh puts the fallback last), else the venv's fallback."""
-    found = shutil.which('ros2') or shutil.which('ros2', path=str(Path(sys.prefix) / 'share' / 'nidm_ros' / 'fallback'))
+    """Return the `ros2` command: on PATH (scripts/env.sh puts the fallback last), else the venv's fallback."""
+    found = shutil.which('ros2') or shutil.which('ros2',
+                                                 path=str(Path(sys.prefix) / 'share' / 'nidm_ros' / 'fallback'))
     if not found:
         pytest.fail('no ros2 command: run bash scripts/setup.sh (it installs the ros2 run fallback)')
     return found
@@ -54,11 +57,15 @@ def node_command(name: str, parameters: dict[str, Any]) -> list[str]:
 
 
 class NodeProcess(pipeline.NodeProcess):
-    """A node process of a test (as `ros2 run`), its log in the test's folder; a failure to end or print fails the test."""
+    """
+    Run a node process of a test (as `ros2 run`), its log in the test's folder.
+
+    A failure to end or print fails the test.
+    """
 
     def __init__(self, name: str, parameters: dict[str, Any], log_folder: Path, command: list[str] | None = None):
-        super().__init__(name, command or node_command(name, parameters), log_folder / f'{name}_{time.monotonic_ns()}.log',
-                         node_environment(), REPOSITORY)
+        super().__init__(name, command or node_command(name, parameters),
+                         log_folder / f'{name}_{time.monotonic_ns()}.log', node_environment(), REPOSITORY)
 
     def wait(self, timeout: float) -> int:
         try:
@@ -121,8 +128,10 @@ class Probe:
 def simulator_scenes(episodes: int = 1, steps: int = 40, vehicle_counts=(5,), seed: int = 4,
                      truth: bool = False) -> list:
     """
-    TrafficScene messages of whole episodes (scene k stamped k * 0.1 s), made with the simulator
-    core and the node's conversion, as the simulator node publishes them.
+    Return the TrafficScene messages of whole episodes (scene k stamped k * 0.1 s).
+
+    They are made with the simulator core and the node's conversion, as the simulator node
+    publishes them.
 
     :param truth: return (scene, GroundTruth) pairs instead.
     """

@@ -1,13 +1,21 @@
 """The nodes' pure parts: parameters from dataclasses, message conversions, where the models are."""
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
 import pytest
 
-from nidm_ros.nodes.conversions import (ground_truth_message, markers_message, plan_from_message, prediction_message,
-                                        scene_from_message, scene_message, stamp_nanoseconds, vehicle_id)
+from nidm_ros.nodes.conversions import (
+    ground_truth_message,
+    markers_message,
+    plan_from_message,
+    prediction_message,
+    scene_from_message,
+    scene_message,
+    stamp_nanoseconds,
+    vehicle_id,
+)
 from nidm_ros.nodes.model_files import resolve_checkpoint, shipped_model_path
 from nidm_ros.nodes.params import coerce, declare_config, field_docs
 from nidm_ros.prediction.scene import VehicleObservation
@@ -114,9 +122,10 @@ def test_scene_and_ground_truth_from_the_simulator_state_and_back():
 
 def test_positions_keep_float64_precision():
     """1e12 m arrived as 999999995904 m through float32 fields."""
-    from nidm_msgs.msg import PredictionArray, TrafficScene, VehicleState
     from rclpy.serialization import deserialize_message, serialize_message
     from std_msgs.msg import Header
+
+    from nidm_msgs.msg import PredictionArray, TrafficScene, VehicleState
 
     f = forecast()
     f.vehicles[1].position[:] = 1.0e12 + 0.25
@@ -130,14 +139,15 @@ def test_positions_keep_float64_precision():
 
 
 def forecast(samples=3, steps=4, vehicles=3):
-    """A Forecast as ScenePredictor.publishable leaves it: every vehicle with its scene state."""
+    """Return a Forecast as ScenePredictor.publishable leaves it: every vehicle with its scene state."""
     rng = np.random.default_rng(0)
     result = []
     for i in range(vehicles):
         now = VehicleObservation(id=i, lane=0, position=100.0 - 10 * i, lateral=5.625, speed=20.0, accel=0.0,
                                  length=4.5 + i, merge_state=0, lateral_speed=0.0, width=1.8)
         result.append(VehicleForecast(vehicle_id=i, method=0 if i else 2, leader_id=i - 1, merger_id=-1,
-                                      position=100.0 - 10 * i + 2.0 * np.arange(1, steps + 1) + rng.random((samples, steps)),
+                                      position=(100.0 - 10 * i + 2.0 * np.arange(1, steps + 1)
+                                                + rng.random((samples, steps))),
                                       speed=rng.random((samples, steps)), accel=rng.random((samples, steps)),
                                       lateral=np.full((samples, steps), 5.625),
                                       attention=rng.dirichlet([1, 1], (samples, steps)) if i else None,
@@ -198,6 +208,7 @@ def test_markers_start_at_the_car_draw_it_and_never_collide_or_clear_other_names
 
 def test_merge_plan_message_to_core():
     from builtin_interfaces.msg import Duration
+
     from nidm_msgs.msg import MergePlan
 
     plan = plan_from_message(MergePlan(vehicle_id=4, time_from_start=[Duration(nanosec=100_000_000),
@@ -221,7 +232,7 @@ def test_shipped_models_are_found_in_the_source_tree_or_an_override(tmp_path, mo
 
 
 def test_predictor_statistics_count_reasons_by_kind_and_levels():
-    from nidm_ros.nodes.diagnostics import ERROR, OK, WARN, PredictorStatistics
+    from nidm_ros.nodes.diagnostics import ERROR, OK, PredictorStatistics, WARN
     from nidm_ros.prediction.scene import InputReport, Reason
 
     s = PredictorStatistics()

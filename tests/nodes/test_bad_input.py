@@ -16,7 +16,7 @@ def diagnostics_values(message) -> dict:
 
 
 def copy_scene(scene, **changes):
-    """A copy of a TrafficScene with its stamp (stamp_ns), step_duration or vehicle list changed."""
+    """Return a copy of a TrafficScene with its stamp (stamp_ns), step_duration or vehicle list changed."""
     from rclpy.serialization import deserialize_message, serialize_message
 
     from nidm_msgs.msg import TrafficScene
@@ -54,6 +54,7 @@ class Stream:
 
     def __init__(self, probe):
         from diagnostic_msgs.msg import DiagnosticArray
+
         from nidm_msgs.msg import MergePlan, PredictionArray, TrafficScene
 
         self.probe = probe
@@ -68,8 +69,9 @@ class Stream:
         """Publish a scene and wait for its prediction (matched by stamp)."""
         self.scenes.publish(scene)
         stamp = stamp_nanoseconds(scene.header.stamp)
-        self.probe.spin_until(lambda: self.predictions and stamp_nanoseconds(self.predictions[-1].header.stamp) == stamp,
-                              timeout=60, what=what)
+        self.probe.spin_until(
+            lambda: self.predictions and stamp_nanoseconds(self.predictions[-1].header.stamp) == stamp,
+            timeout=60, what=what)
         return self.predictions[-1]
 
     def latest(self) -> dict:
@@ -103,24 +105,24 @@ def test_bad_scenes_are_skipped_with_reasons_and_predictions_keep_coming(predict
     rest = list(base.vehicles[1:])
     many = [vehicle(first, id=100 + i, position=first.position - 12.0 * i) for i in range(50)]
     cases = [
-        ('nan position', dict(vehicles=[vehicle(first, position=math.nan)] + rest), 'non-finite position'),
-        ('inf speed', dict(vehicles=[vehicle(first, speed=math.inf)] + rest), 'non-finite speed'),
-        ('negative speed', dict(vehicles=[vehicle(first, speed=-3.0)] + rest), 'speed below its limit'),
+        ('nan position', {'vehicles': [vehicle(first, position=math.nan)] + rest}, 'non-finite position'),
+        ('inf speed', {'vehicles': [vehicle(first, speed=math.inf)] + rest}, 'non-finite speed'),
+        ('negative speed', {'vehicles': [vehicle(first, speed=-3.0)] + rest}, 'speed below its limit'),
         # finite in float64 but not in float32: it must never come out as inf
-        ('speed 1e39', dict(vehicles=[vehicle(first, speed=1e39)] + rest), 'speed above its limit'),
-        ('speed 1e9', dict(vehicles=[vehicle(first, speed=1e9)] + rest), 'speed above its limit'),
-        ('x 1e12', dict(vehicles=[vehicle(first, position=1e12)] + rest), 'position above its limit'),
-        ('lateral -1e6', dict(vehicles=[vehicle(first, lateral=-1e6)] + rest), 'lateral below its limit'),
-        ('length 1e6', dict(vehicles=[vehicle(first, length=1e6)] + rest), 'length above its limit'),
-        ('id -1', dict(vehicles=[vehicle(first, id=-1)] + rest), 'negative id'),
-        ('duplicate ids', dict(vehicles=list(base.vehicles) + [vehicle(base.vehicles[1])]), 'duplicate id'),
-        ('unknown lane', dict(vehicles=[vehicle(first, lane=7)] + rest), 'unknown lane'),
-        ('empty scene', dict(vehicles=[]), ''),
-        ('50 vehicles', dict(vehicles=many), ''),
-        ('time backwards', dict(stamp_ns=100_000_000), ''),
-        ('time jump', dict(stamp_ns=500_000_000_000), ''),
-        ('good again', dict(stamp_ns=500_100_000_000), ''),
-        ('zero step duration', dict(stamp_ns=500_200_000_000, step_duration=duration(0.0)), ''),
+        ('speed 1e39', {'vehicles': [vehicle(first, speed=1e39)] + rest}, 'speed above its limit'),
+        ('speed 1e9', {'vehicles': [vehicle(first, speed=1e9)] + rest}, 'speed above its limit'),
+        ('x 1e12', {'vehicles': [vehicle(first, position=1e12)] + rest}, 'position above its limit'),
+        ('lateral -1e6', {'vehicles': [vehicle(first, lateral=-1e6)] + rest}, 'lateral below its limit'),
+        ('length 1e6', {'vehicles': [vehicle(first, length=1e6)] + rest}, 'length above its limit'),
+        ('id -1', {'vehicles': [vehicle(first, id=-1)] + rest}, 'negative id'),
+        ('duplicate ids', {'vehicles': list(base.vehicles) + [vehicle(base.vehicles[1])]}, 'duplicate id'),
+        ('unknown lane', {'vehicles': [vehicle(first, lane=7)] + rest}, 'unknown lane'),
+        ('empty scene', {'vehicles': []}, ''),
+        ('50 vehicles', {'vehicles': many}, ''),
+        ('time backwards', {'stamp_ns': 100_000_000}, ''),
+        ('time jump', {'stamp_ns': 500_000_000_000}, ''),
+        ('good again', {'stamp_ns': 500_100_000_000}, ''),
+        ('zero step duration', {'stamp_ns': 500_200_000_000, 'step_duration': duration(0.0)}, ''),
     ]
     for scene in good[:-1]:  # a history first
         stream.scenes.publish(scene)
@@ -172,8 +174,8 @@ def test_bad_merge_plans_keep_the_previous_plan_and_unusable_ones_are_reported(p
         return copy_scene(good[-1], stamp_ns=now_ns + next(step) * 100_000_000)
 
     # a bad plan (times not increasing, a speed beyond float32) is ignored: the previous plan stays
-    for bad in (plan_message(ramp.id, now_ns, [0.5, 0.2], [1.0, 1.0]), plan_message(ramp.id, now_ns, [0.0, 1.0],
-                                                                                     [1.0, 1e39])):
+    for bad in (plan_message(ramp.id, now_ns, [0.5, 0.2], [1.0, 1.0]),
+                plan_message(ramp.id, now_ns, [0.0, 1.0], [1.0, 1e39])):
         stream.plans.publish(bad)
         probe.spin_for(0.3)
         assert method_of_ramp(stream.predict(next_scene())) == VehiclePrediction.METHOD_PLAN

@@ -1,6 +1,8 @@
 """
-The predictor keeps up with a 10 Hz stream next to a CPU-heavy neighbour, started as the README
-starts it (`ros2 run nidm_ros predictor`, the shipped NIDM, no OMP_NUM_THREADS or the like).
+Check that the predictor keeps up with a 10 Hz stream next to a CPU-heavy neighbour.
+
+It is started as the README starts it (`ros2 run nidm_ros predictor`, the shipped NIDM, no
+OMP_NUM_THREADS or the like).
 
 Its worker thread once ran the model's LSTMs and matrix products on an OpenMP pool of one thread
 per core (torch.set_num_threads in the main thread does not govern another thread's pool); beside
@@ -21,14 +23,14 @@ from tests.nodes.helpers import simulator_scenes
 
 SCENES = 100
 """10 s at 10 Hz."""
-NEIGHBOUR = '''
+NEIGHBOUR = """
 import sys, time, torch
 torch.set_num_threads(2)  # a training-like job on both cores
 a, b = torch.randn(512, 512), torch.randn(512, 512)
 end = time.monotonic() + float(sys.argv[1])
 while time.monotonic() < end:
     (a @ b).sum()
-'''
+"""
 
 
 def threads(pid: int) -> int:

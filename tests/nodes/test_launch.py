@@ -10,9 +10,9 @@ node actions, their conditions and the parameter values each node gets can be ch
 import ast
 import dataclasses
 import importlib.util
+from pathlib import Path
 import sys
 import types
-from pathlib import Path
 
 import pytest
 
@@ -31,7 +31,7 @@ NODE_CONFIGS = {'simulator': ((SimulatorOptions, ''), (ScenarioConfig, ''), (Sum
 
 
 def perform(value, arguments):
-    """A substitution (or a list of them, or plain text) as text, for these launch arguments."""
+    """Return a substitution (or a list of them, or plain text) as text, for these launch arguments."""
     if isinstance(value, (list, tuple)):
         return ''.join(perform(v, arguments) for v in value)
     if hasattr(value, 'perform'):
@@ -95,7 +95,7 @@ def stand_ins() -> dict[str, types.ModuleType]:
 
 @pytest.fixture
 def description(monkeypatch):
-    """The LaunchDescription pipeline_launch.py returns (against the stand-ins)."""
+    """Return the LaunchDescription pipeline_launch.py returns (against the stand-ins)."""
     for name, module in stand_ins().items():
         monkeypatch.setitem(sys.modules, name, module)
     spec = importlib.util.spec_from_file_location('pipeline_launch', ROOT / 'launch' / 'pipeline_launch.py')
@@ -105,7 +105,7 @@ def description(monkeypatch):
 
 
 def started(description, **given):
-    """executable -> (namespace, {parameter: value}) of every node the launch starts with these arguments."""
+    """Return executable -> (namespace, {parameter: value}) of every node the launch starts with these arguments."""
     actions = description.args[0]
     arguments = {a.args[0]: a.kwargs['default_value'] for a in actions if type(a).__name__ == 'DeclareLaunchArgument'}
     unknown = set(given) - set(arguments)
@@ -127,8 +127,10 @@ def started(description, **given):
 
 def parameter_value(value, arguments):
     """
-    A parameter as the node receives it: a ParameterValue has its value_type; anything else is
-    text that launch_ros reads as YAML ('3' becomes 3, '1.0' 1.0, 'exit' stays text).
+    Return a parameter as the node receives it.
+
+    A ParameterValue has its value_type; anything else is text that launch_ros reads as YAML
+    ('3' becomes 3, '1.0' 1.0, 'exit' stays text).
     """
     import yaml
 
@@ -141,7 +143,7 @@ def parameter_value(value, arguments):
 
 
 def configs(executable: str, parameters: dict) -> list:
-    """The node's configuration dataclasses built from the launch's parameter values, as the node does."""
+    """Return the node's configuration dataclasses built from the launch's parameter values, as the node does."""
     built = []
     for cls, prefix in NODE_CONFIGS[executable]:
         fields = {prefix + f.name for f in dataclasses.fields(cls)}
@@ -155,7 +157,7 @@ def configs(executable: str, parameters: dict) -> list:
 
 
 def node_executables() -> set[str]:
-    """The NODES setup.py installs into lib/nidm_ros."""
+    """Return the NODES setup.py installs into lib/nidm_ros."""
     tree = ast.parse((ROOT / 'setup.py').read_text())
     return next(set(ast.literal_eval(n.value)) for n in tree.body
                 if isinstance(n, ast.Assign) and getattr(n.targets[0], 'id', '') == 'NODES')

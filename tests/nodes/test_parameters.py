@@ -118,8 +118,6 @@ def test_unparsable_ros_arguments_end_a_node_with_one_line_and_exit_code_2(start
 
 
 def test_a_random_bytes_checkpoint_ends_the_predictor_with_one_line_and_exit_code_2(start_node, tmp_path):
-    import numpy as np
-
     path = tmp_path / 'noise.pt'
     path.write_bytes(np.random.default_rng(1).integers(0, 256, 5000, dtype=np.uint8).tobytes())
     predictor = start_node('predictor', checkpoint=str(path))

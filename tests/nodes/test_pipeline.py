@@ -1,5 +1,8 @@
-"""simulator -> predictor -> evaluator as three processes over DDS (started with ros2 run, as the README
-does); the bag read back by rosbags; nidm analyze."""
+"""
+Run simulator -> predictor -> evaluator as three processes over DDS.
+
+They are started with ros2 run, as the README does; the bag is read back by rosbags; nidm analyze.
+"""
 
 from dataclasses import dataclass
 from pathlib import Path
@@ -8,7 +11,7 @@ import numpy as np
 import pytest
 
 from nidm_ros.nodes.pipeline import NodeProcess, run_pipeline
-from tests.nodes.helpers import REPOSITORY, node_environment, ros2
+from tests.nodes.helpers import node_environment, REPOSITORY, ros2
 
 EPISODES, STEPS, VEHICLES = 2, 60, 5
 
@@ -24,8 +27,11 @@ class PipelineRun:
 
 @pytest.fixture(scope='module')
 def pipeline(tmp_path_factory, checkpoint, ros_domain) -> PipelineRun:
-    """One run as `nidm demo` runs it (its run_pipeline, the nodes started with ros2 run): 2 episodes of
-    60 steps at 10x real time, the evaluator recording everything."""
+    """
+    Run once as `nidm demo` runs it (its run_pipeline, the nodes started with ros2 run).
+
+    2 episodes of 60 steps at 10x real time, the evaluator recording everything.
+    """
     folder = tmp_path_factory.mktemp('pipeline')
     bag = folder / 'bag'
     run = run_pipeline(folder, node_environment(), ros2=ros2(), cwd=REPOSITORY,
@@ -45,7 +51,7 @@ def test_every_node_ends_cleanly(pipeline):
 
 def test_bag_reads_back_with_rosbags_types_and_counts(pipeline):
     from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
+    from rosbags.typesys import get_typestore, Stores
 
     with AnyReader([pipeline.bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         types = {c.topic: c.msgtype for c in reader.connections}

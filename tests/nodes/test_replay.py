@@ -22,7 +22,7 @@ def scenes():
 
 
 def write_ros2_bag_record_style(path, scenes):
-    """A bag as `ros2 bag record` leaves it, written by an independent writer (rosbags)."""
+    """Write a bag as `ros2 bag record` leaves it, written by an independent writer (rosbags)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     definitions = DefinitionSource()

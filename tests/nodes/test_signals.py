@@ -1,6 +1,7 @@
 """
-The evaluator loses nothing on SIGINT/SIGTERM, and leaves a readable bag after SIGKILL; every node
-shuts down cleanly however often the signal comes.
+Check that the evaluator loses nothing on SIGINT/SIGTERM, and leaves a readable bag after SIGKILL.
+
+Every node shuts down cleanly however often the signal comes.
 """
 
 import signal
@@ -57,8 +58,8 @@ def test_every_received_message_is_in_the_closed_bag(tmp_path, start_node, probe
     assert reader.topics['/nidm/cvae/predictions'].type_name == topics.PREDICTIONS_TYPE
 
 
-def test_after_sigkill_the_bag_reads_up_to_its_last_chunk_and_analyze_says_it_was_cut(tmp_path, start_node, probe,
-                                                                                         capsys):
+def test_after_sigkill_the_bag_reads_up_to_its_last_chunk_and_analyze_says_it_was_cut(
+        tmp_path, start_node, probe, capsys):
     from nidm_ros.cli import main
 
     bag = tmp_path / 'bag'

@@ -8,14 +8,15 @@ import pytest
 from nidm_ros.nodes import topics
 from nidm_ros.sim import SimConfig, spawn
 from nidm_ros.sim.config import with_overrides
-from tests.nodes.helpers import REPOSITORY, node_environment, ros2, ros_arguments
+from tests.nodes.helpers import node_environment, REPOSITORY, ros2, ros_arguments
 
 STEPS = 15
 
 
 def test_episodes_are_visible_and_the_node_ends_after_the_last(start_node, probe):
-    from nidm_msgs.msg import GroundTruth, TrafficScene
     from rosgraph_msgs.msg import Clock
+
+    from nidm_msgs.msg import GroundTruth, TrafficScene
 
     scenes = probe.subscribe(topics.SCENE, TrafficScene, topics.scene_qos())
     truths = probe.subscribe(topics.GROUND_TRUTH, GroundTruth, topics.scene_qos())
@@ -23,7 +24,7 @@ def test_episodes_are_visible_and_the_node_ends_after_the_last(start_node, probe
     simulator = start_node('simulator', episodes=2, first_episode=3, steps=STEPS, vehicle_counts=[4, 6], seed=9,
                            real_time_factor=20.0, wait_for_subscribers=1, wait_for_ground_truth_subscribers=1)
     # 200 Hz: a probe on a busy machine keeps up with that (at 1 kHz the keep-last-10 queues overflow)
-    probe.spin_until(lambda: not simulator.running(), timeout=60, what="the simulator ending on its own")
+    probe.spin_until(lambda: not simulator.running(), timeout=60, what='the simulator ending on its own')
     probe.spin_for(0.3)
     assert simulator.process.returncode == 0, simulator.output
     # the episode and the step are the ground truth's (simulation only); the scene has the same header

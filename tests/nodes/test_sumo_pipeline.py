@@ -2,9 +2,9 @@
 
 import json
 import math
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +12,7 @@ import pytest
 from nidm_ros.nodes import topics
 from nidm_ros.nodes.pipeline import run_pipeline
 from nidm_ros.sumo.net import NETWORK_DIR
-from tests.nodes.helpers import REPOSITORY, node_command, node_environment, ros2
+from tests.nodes.helpers import node_command, node_environment, REPOSITORY, ros2
 
 STEPS = 50
 LONG_RAMP = NETWORK_DIR / 'long_ramp'
@@ -62,9 +62,9 @@ def test_nidm_analyze_scores_the_sumo_recording(sumo_bag, tmp_path):
 
 def test_the_simulator_runs_a_users_network_as_the_core_does(start_node, probe):
     """The long-ramp network from its .sumocfg and the mapping file: scenes equal the core runner's episode."""
-    from nidm_msgs.msg import GroundTruth, TrafficScene
     from std_msgs.msg import String
 
+    from nidm_msgs.msg import GroundTruth, TrafficScene
     from nidm_ros.sim.config import SimConfig, with_overrides
     from nidm_ros.sumo import SumoScenario
     from nidm_ros.worlds import open_world
@@ -83,7 +83,8 @@ def test_the_simulator_runs_a_users_network_as_the_core_does(start_node, probe):
     assert described['world'] == 'sumo' and described['road']['ramp_end'] == 350.0
     assert described['sumo_scenario']['acceleration_lane'] == 'weave_0'
     scenario = SumoScenario(config=parameters['sumo_config'],
-                            main_edges=('highway', 'weave', 'highway_after', 'beyond'), ramp_edges=('onramp', 'weave', 'highway_after', 'beyond'), acceleration_lane='weave_0',
+                            main_edges=('highway', 'weave', 'highway_after', 'beyond'),
+                            ramp_edges=('onramp', 'weave', 'highway_after', 'beyond'), acceleration_lane='weave_0',
                             main_end_edge='highway_after')
     episode = open_world('sumo', with_overrides(SimConfig(), {'scenario.steps': 30}), scenario).episode(11, 2)
     try:
@@ -142,8 +143,9 @@ def test_the_shipped_sumo_sample_is_sumo_traffic_and_analyzes(tmp_path, capsys):
 
 
 def test_replay_plays_the_sumo_sample_with_its_world(start_node, probe):
-    from nidm_msgs.msg import TrafficScene
     from std_msgs.msg import String
+
+    from nidm_msgs.msg import TrafficScene
 
     scenes = probe.subscribe(topics.SCENE, TrafficScene, topics.recorder_qos())
     worlds = probe.subscribe(topics.WORLD, String, topics.world_qos())
