@@ -1,5 +1,7 @@
 """
-The prediction pipeline on a full ROS 2 Jazzy install: simulator, predictor and (optionally) the
+Launch the prediction pipeline on a full ROS 2 Jazzy install.
+
+Simulator, predictor and (optionally) the
 evaluator recording a bag; the launch ends when the simulator has run its episodes, which stops
 the evaluator with SIGINT so it closes the bag with everything it received.
 
@@ -16,16 +18,16 @@ holds every step from the first. Discovery stays on this machine
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless discovery_range:=SUBNET is given.
 """
 
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
+from launch.launch_description import LaunchDescription
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
-from nidm_ros.nodes.pipeline import START_ORDER, simulator_waits
+from nidm_ros.nodes.pipeline import simulator_waits, START_ORDER
 
 ARGUMENTS = {
     'episodes': ('3', 'episodes to simulate (0: until stopped)'),
@@ -46,7 +48,7 @@ ARGUMENTS = {
 
 
 def generate_launch_description() -> LaunchDescription:
-    """Simulator, predictor and evaluator, with the launch arguments above."""
+    """Return the simulator, predictor and evaluator, with the launch arguments above."""
     def argument(name):
         return LaunchConfiguration(name)
 

@@ -7,8 +7,8 @@ the same whether it is simulated alone or in a batch of any size.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, fields
+import json
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -16,10 +16,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nidm_ros import __version__
+from nidm_ros.sim import kernel
 from nidm_ros.sim.config import ConfigError, SimConfig
 from nidm_ros.sim.drivers import Drivers, spawn_episode
-from nidm_ros.sim import kernel
-from nidm_ros.sim.world import TrafficState, initial_state, traffic_of
+from nidm_ros.sim.world import initial_state, traffic_of, TrafficState
 
 LOG_FORMAT = 'nidm_ros.episode_log/1'
 EPISODE_CHUNK = 200_000

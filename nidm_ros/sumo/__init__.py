@@ -14,8 +14,8 @@ network (`RampNetwork`, `network_file`). The closed-loop protocol in SUMO
 
 from nidm_ros.sumo.config import CAR_FOLLOWING_MODELS, LANE_CHANGE_MODELS, SumoConfig, SumoError, SumoScenario
 from nidm_ros.sumo.episodes import run_episode, simulate
-from nidm_ros.sumo.net import RampNetwork, build_network, network_file, scenario_network
-from nidm_ros.sumo.world import SumoEpisode, close_simulation
+from nidm_ros.sumo.net import build_network, network_file, RampNetwork, scenario_network
+from nidm_ros.sumo.world import close_simulation, SumoEpisode
 
 __all__ = [
     'CAR_FOLLOWING_MODELS', 'LANE_CHANGE_MODELS', 'RampNetwork', 'SumoConfig', 'SumoEpisode', 'SumoError',

@@ -1,7 +1,7 @@
 """`python -m nidm_ros.sumo PLAIN_DIR OUT.net.xml`: regenerate a kept SUMO network from its plain XML."""
 
-import sys
 from pathlib import Path
+import sys
 
 from nidm_ros.sumo.config import SumoError
 from nidm_ros.sumo.net import PLAIN_FILES, write_network

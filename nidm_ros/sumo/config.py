@@ -11,8 +11,8 @@ ramp. Every default lives here.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
+import math
 from typing import Any, Mapping
 
 from nidm_ros.configuration import Validated

@@ -10,11 +10,11 @@ whichever process runs it and whatever else runs, because its spawn and SUMO's s
 
 from __future__ import annotations
 
-import dataclasses
-import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+import dataclasses
 from multiprocessing import get_context
+import os
 from pathlib import Path
 from typing import Iterable
 
@@ -24,10 +24,10 @@ from numpy.typing import NDArray
 from nidm_ros.sim.config import ConfigError, SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import EpisodeLog
+from nidm_ros.sim.world import footprints_overlap, NO_VEHICLE, TrafficState
 from nidm_ros.sumo.config import SumoConfig, SumoError, SumoScenario
 from nidm_ros.sumo.net import RampNetwork
-from nidm_ros.sim.world import NO_VEHICLE, TrafficState, footprints_overlap
-from nidm_ros.sumo.world import SumoEpisode, interaction_labels, merge_decisions
+from nidm_ros.sumo.world import interaction_labels, merge_decisions, SumoEpisode
 
 LOGGED_STATE = (('position', np.float64), ('speed', np.float64), ('lateral', np.float64), ('lane', np.int8),
                 ('merge_state', np.int8))

@@ -14,18 +14,17 @@ is what the world uses to place vehicles and to map SUMO lanes to the built-in w
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
+from functools import lru_cache
 import hashlib
 import os
+from pathlib import Path
 import subprocess
 import tempfile
 import xml.etree.ElementTree as ElementTree
-from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 
 from nidm_ros.sim.config import ConfigError, RoadConfig
-from nidm_ros.sumo.config import (ACCELERATION_LANE, MAIN_ROAD_END_EDGE, MAIN_ROUTE, RAMP_ROUTE, SumoError,
-                                  SumoScenario)
+from nidm_ros.sumo.config import SumoError, SumoScenario
 
 NETWORK_DIR = Path(__file__).with_name('network')
 """The plain-XML description that the project keeps."""
@@ -214,7 +213,7 @@ class RampNetwork:
                 continue
             if wanted != getattr(default, name):
                 raise ConfigError(f'road.{name} = {wanted:g} m, but the SUMO network ({self.path}) has '
-                                  f'{value:g} m: the SUMO world runs on the network\'s road (leave road.{name} unset)')
+                                  f"{value:g} m: the SUMO world runs on the network's road (leave road.{name} unset)")
             changes[name] = value
         return dataclasses.replace(road, **changes) if changes else road
 
@@ -317,7 +316,7 @@ def _check_layout(network: RampNetwork, edges: dict, scenario: SumoScenario) -> 
             xs, ys = zip(*lane.getShape())
             if any(b < a for a, b in zip(xs, xs[1:])) or max(abs(v - y) for v in ys) > SHAPE_TOLERANCE:
                 raise SumoError(f'{network.path}: lane {lane.getID()} must run straight along +x at y = {y:g} m '
-                                '(the built-in world\'s coordinates; see docs/sumo.md)')
+                                "(the built-in world's coordinates; see docs/sumo.md)")
             if abs(lane.getWidth() - width) > SHAPE_TOLERANCE:
                 raise SumoError(f'{network.path}: lane {lane.getID()} is {lane.getWidth():g} m wide, the '
                                 f'acceleration lane {width:g} m: every lane must have the same width')

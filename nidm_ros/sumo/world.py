@@ -34,10 +34,10 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+from dataclasses import dataclass
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -45,8 +45,17 @@ from numpy.typing import NDArray
 from nidm_ros.sim.config import MAIN_LANE, RAMP_LANE, SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import spawn
-from nidm_ros.sim.world import (KEEP_LANE, MERGED, MERGING, NO_VEHICLE, Neighbours, StepRecord, TrafficState,
-                                find_neighbours, footprints_overlap)
+from nidm_ros.sim.world import (
+    find_neighbours,
+    footprints_overlap,
+    KEEP_LANE,
+    MERGED,
+    MERGING,
+    Neighbours,
+    NO_VEHICLE,
+    StepRecord,
+    TrafficState,
+)
 from nidm_ros.sumo.config import SumoConfig, SumoError
 from nidm_ros.sumo.drivers import routes_xml, vehicle_id
 from nidm_ros.sumo.net import RampNetwork, sumo_home

@@ -6,7 +6,7 @@ import pytest
 
 from nidm_ros.sim import SimConfig
 from nidm_ros.sim.config import ConfigError
-from nidm_ros.sumo import CAR_FOLLOWING_MODELS, SumoConfig, simulate
+from nidm_ros.sumo import CAR_FOLLOWING_MODELS, simulate, SumoConfig
 
 
 @pytest.mark.parametrize('changes, words', [

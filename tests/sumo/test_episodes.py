@@ -8,7 +8,7 @@ import pytest
 from nidm_ros.sim import MAIN_LANE, MERGED, MERGING, NO_VEHICLE, RAMP_LANE, SimConfig
 from nidm_ros.sim.episodes import EpisodeLog
 from nidm_ros.sim.episodes import simulate as simulate_builtin
-from nidm_ros.sumo import SumoEpisode, simulate
+from nidm_ros.sumo import simulate, SumoEpisode
 from nidm_ros.sumo.episodes import LOGGED_RECORD, LOGGED_STATE
 
 CONFIG = SimConfig()

@@ -6,8 +6,15 @@ import pytest
 import sumolib
 
 from nidm_ros.sim.config import ConfigError, RoadConfig
-from nidm_ros.sumo.net import (ACCELERATION_LANE, MAIN_ROUTE, RAMP_ROUTE, RAMP_VCLASS, RampNetwork, build_network,
-                               network_file)
+from nidm_ros.sumo.net import (
+    ACCELERATION_LANE,
+    build_network,
+    MAIN_ROUTE,
+    network_file,
+    RAMP_ROUTE,
+    RAMP_VCLASS,
+    RampNetwork,
+)
 
 
 @pytest.fixture(scope='module')

@@ -1,8 +1,8 @@
 """A user's SUMO scenario: a .sumocfg and the mapping of its edges, checked, run, refused with one line."""
 
+from pathlib import Path
 import re
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
