@@ -87,7 +87,7 @@ class World:
         return BuiltinEpisode(self.config, seed, index)
 
     def describe(self) -> dict[str, Any]:
-        """The world in plain data, for metadata: its name, what it adds to SimConfig, SUMO's network file."""
+        """Return the world in plain data, for metadata: its name, what it adds to SimConfig, SUMO's network file."""
         described = {'world': self.name, **describe(self.name, self.sumo_scenario)}
         if self.network is not None:
             described['sumo_network'] = str(self.network.path)
@@ -144,7 +144,7 @@ def simulate(world: str, config: SimConfig, seed: int, episodes: int | Iterable[
 
 
 def describe(world: str, sumo_scenario: Any = None) -> dict[str, Any]:
-    """What a world adds to SimConfig, for metadata: nothing for the built-in one."""
+    """Return what a world adds to SimConfig, for metadata: nothing for the built-in one."""
     if check_world(world) == 'sumo':
         from nidm_ros.sumo.config import SumoConfig
         from nidm_ros.sumo.net import sumo_version

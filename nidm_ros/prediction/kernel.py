@@ -172,8 +172,9 @@ def policy_inputs(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, ro
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def is_close_call(x: NDArray, merge_state: NDArray, leader: int, merger: int, i: int) -> bool:
     """
-    The authors' collision criterion for vehicle i of one world (1-D arrays over its vehicles):
-    a centre distance of at most AUTHORS_COLLISION_DISTANCE to its leader, or to a merger that has
+    Return the authors' collision criterion for vehicle i of one world (1-D arrays over its vehicles).
+
+    A centre distance of at most AUTHORS_COLLISION_DISTANCE to its leader, or to a merger that has
     started to merge.
     """
     if leader >= 0 and 0.0 <= x[leader] - x[i] <= AUTHORS_COLLISION_DISTANCE:

@@ -52,16 +52,16 @@ class EpisodeLog:
 
     @property
     def n_episodes(self) -> int:
-        """Number of episodes."""
+        """Return the number of episodes."""
         return self.position.shape[0]
 
     @property
     def n_steps(self) -> int:
-        """Number of logged steps per episode."""
+        """Return the number of logged steps per episode."""
         return self.position.shape[1]
 
     def episode(self, k: int) -> 'EpisodeLog':
-        """The log of the k-th episode of the batch, as a batch of one."""
+        """Return the log of the k-th episode of the batch, as a batch of one."""
         def cut(a):
             return a[k:k + 1]
         return EpisodeLog(seed=self.seed, episode_index=cut(self.episode_index),

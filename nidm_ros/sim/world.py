@@ -114,7 +114,11 @@ class Neighbours(NamedTuple):
     leader: IntArray
     """The vehicle ahead in the vehicle's own lane."""
     leader_main: IntArray
-    """The nearest main-lane vehicle ahead (the leader of a main-road vehicle, the target-lane leader of a ramp vehicle)."""
+    """
+    The nearest main-lane vehicle ahead.
+
+    The leader of a main-road vehicle, the target-lane leader of a ramp vehicle.
+    """
     leader_ramp: IntArray
     """The nearest ramp-lane vehicle ahead."""
     follower_main: IntArray
@@ -150,7 +154,9 @@ def initial_state(position: FloatArray, speed: FloatArray, drivers: Drivers,
 
 def gather(values: NDArray, index: IntArray) -> NDArray:
     """
-    values[e, index[e, j]] for every e, j: np.take_along_axis(values, index, axis=1) for 2-D arrays,
+    Return values[e, index[e, j]] for every e, j.
+
+    The same as np.take_along_axis(values, index, axis=1) for 2-D arrays,
     in one C call (the rollouts call this thousands of times on small arrays).
 
     :param values: (E, V).
@@ -160,7 +166,7 @@ def gather(values: NDArray, index: IntArray) -> NDArray:
 
 
 def traffic_of(state: TrafficState, drivers: Drivers) -> kernel.Traffic:
-    """The kernel's arrays of a state: fresh copies of the dynamic fields (the kernel writes them)."""
+    """Return the kernel's arrays of a state: fresh copies of the dynamic fields (the kernel writes them)."""
     return kernel.Traffic(
         position=np.array(state.position, dtype=np.float64), speed=np.array(state.speed, dtype=np.float64),
         lateral=np.array(state.lateral, dtype=np.float64), lane=np.array(state.lane, dtype=np.int8),
@@ -202,7 +208,7 @@ def road_of(config: SimConfig) -> kernel.Road:
 
 @lru_cache(maxsize=64)
 def _mobil_decides(shape: tuple[int, int]) -> NDArray[np.int8]:
-    """A read-only (episodes, vehicles) array of MOBIL_DECIDES: no merge override."""
+    """Return a read-only (episodes, vehicles) array of MOBIL_DECIDES: no merge override."""
     out = np.full(shape, MOBIL_DECIDES, dtype=np.int8)
     out.flags.writeable = False
     return out
@@ -210,7 +216,7 @@ def _mobil_decides(shape: tuple[int, int]) -> NDArray[np.int8]:
 
 @lru_cache(maxsize=64)
 def _nobody(shape: tuple[int, int]) -> NDArray[np.bool_]:
-    """A read-only (episodes, vehicles) array of False: nobody controlled."""
+    """Return a read-only (episodes, vehicles) array of False: nobody controlled."""
     out = np.zeros(shape, dtype=np.bool_)
     out.flags.writeable = False
     return out
@@ -263,7 +269,7 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, command: Comm
 
 
 def _frozen(cls: type, **fields):
-    """An instance of a frozen dataclass from all its fields, without its generated __init__ (the same object)."""
+    """Build an instance of a frozen dataclass from all its fields, without its generated __init__ (the same object)."""
     instance = object.__new__(cls)
     instance.__dict__.update(fields)
     return instance

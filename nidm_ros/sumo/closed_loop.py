@@ -100,7 +100,9 @@ class _Trace:
 
 class _Driver:
     """
-    How the predicted vehicles of one trace are driven: by SUMO (the anchor), by the built-in
+    Hold how the predicted vehicles of one trace are driven.
+
+    They are driven by SUMO (the anchor), by the built-in
     world's driver with the policy's parameters, or by the policy's `act`.
     """
 
@@ -133,7 +135,7 @@ class _Driver:
 
     def decide(self, state: TrafficState, labels: tuple, prev_accel: NDArray[np.float64]
                ) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
-        """The demanded accelerations (B,) (None: SUMO drives) and the merger attention w_m (B,) (None: none)."""
+        """Return the demanded accelerations (B,) (None: SUMO drives) and the merger attention w_m (B,) (None: none)."""
         if self.mode == 'sumo':
             return None, labels[2][0, self.slots].astype(np.float64)  # SUMO's interaction label
         if self.mode == 'world':
@@ -148,7 +150,7 @@ class _Driver:
         return action.accel.double().numpy(), attention
 
     def _traffic(self, state: TrafficState) -> world_kernel.Traffic:
-        """The compiled world's view of SUMO's traffic now, with this trace's parameters and yield state."""
+        """Return the compiled world's view of SUMO's traffic now, with this trace's parameters and yield state."""
         drivers = self.episode.drivers
         return world_kernel.Traffic(
             np.ascontiguousarray(state.position), np.ascontiguousarray(state.speed),
@@ -228,7 +230,11 @@ def _run_trace(driver: _Driver, episode: SumoEpisode, prev_accel: NDArray[np.flo
 def _run_episode(policy: DriverPolicy, scaler: Scaler | None, generator: torch.Generator, sim_config: SimConfig,
                  sumo: SumoConfig, network: RampNetwork, protocol: ProtocolConfig, index: int,
                  bar) -> tuple[tuple[dict[str, NDArray], Drivers], list[_Trace]]:
-    """SUMO's ground truth of one episode (all its steps), then its n traces, each from SUMO's rerun of the history."""
+    """
+    Return SUMO's ground truth of one episode (all its steps), then its n traces.
+
+    Each trace starts from SUMO's rerun of the history.
+    """
     h0, horizon = protocol.history_steps, protocol.horizon_steps
     arrays, drivers = run_episode(sim_config, protocol.seed, index, h0 + horizon + 1, sumo, network)
     truth = join_logs(protocol.seed, [index], [(arrays, drivers)])

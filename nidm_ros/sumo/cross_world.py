@@ -87,7 +87,7 @@ class CrossWorldConfig(Validated):
         return self
 
     def evaluation(self, run: str) -> EvaluationConfig:
-        """The `nidm evaluate` configuration of one of RUNS."""
+        """Return the `nidm evaluate` configuration of one of RUNS."""
         models = self.models + ((FILTER,) if self.idm_filter and run != 'sumo_trained' else ())
         return EvaluationConfig(
             models=models, checkpoints=self.sumo_checkpoints if run == 'sumo_trained' else self.builtin_checkpoints,
@@ -97,7 +97,7 @@ class CrossWorldConfig(Validated):
 
 
 def stored_builtin(config: CrossWorldConfig) -> dict[str, Any] | None:
-    """The built-in world's results from `builtin_results` if that file holds this run's models, seeds and sizes."""
+    """Return the built-in world's results from `builtin_results` if it holds this run's models, seeds and sizes."""
     path = Path(config.builtin_results)
     try:
         results = json.loads(path.read_text())
@@ -151,7 +151,7 @@ def cross_world(config: CrossWorldConfig, progress: bool = True) -> dict[str, An
 
 
 def _bar(total: int):
-    """A tqdm bar over the tasks, as a progress callback; it closes itself after the last."""
+    """Return a tqdm bar over the tasks, as a progress callback; it closes itself after the last."""
     from tqdm import tqdm
     bar = tqdm(total=total, desc='cross-world', unit='job')
 

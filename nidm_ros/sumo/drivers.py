@@ -62,7 +62,7 @@ def politeness_share(politeness: NDArray[np.float64], config: DriverConfig) -> N
 
 def vehicle_type(drivers: Drivers, row: int, slot: int, sim: SimConfig, sumo: SumoConfig) -> dict[str, Any]:
     """
-    The vType attributes of one driver.
+    Return the vType attributes of one driver.
 
     :param drivers: the drawn drivers, arrays (episodes, vehicles).
     :param row: the episode's row in drivers.
@@ -104,7 +104,7 @@ def vehicle_type(drivers: Drivers, row: int, slot: int, sim: SimConfig, sumo: Su
 def routes_xml(position: NDArray[np.float64], speed: NDArray[np.float64], drivers: Drivers, row: int,
                network: RampNetwork, sim: SimConfig, sumo: SumoConfig) -> str:
     """
-    The route file of one episode: a vType and a vehicle per driver, all departing at t = 0.
+    Return the route file of one episode: a vType and a vehicle per driver, all departing at t = 0.
 
     A vehicle departs where the built-in world spawned it (SUMO's position is the front bumper)
     with insertion checks off, so that SUMO places it exactly there. Its departSpeed is capped at

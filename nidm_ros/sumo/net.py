@@ -51,7 +51,7 @@ FITTED_ROAD = ('main_length', 'ramp_start', 'ramp_end', 'lane_width')
 
 
 def sumo_home() -> Path:
-    """The eclipse-sumo installation (SUMO_HOME) of this environment."""
+    """Return the eclipse-sumo installation (SUMO_HOME) of this environment."""
     try:
         import sumo
     except ImportError:
@@ -61,7 +61,7 @@ def sumo_home() -> Path:
 
 
 def sumo_version() -> str:
-    """The installed SUMO version, e.g. '1.28.0'."""
+    """Return the installed SUMO version, e.g. '1.28.0'."""
     from importlib.metadata import version
     return version('eclipse-sumo')
 
@@ -112,7 +112,7 @@ def build_network(out: Path, plain_dir: Path = NETWORK_DIR) -> Path:
 
 def network_file(cache_dir: Path | None = None) -> Path:
     """
-    The generated ramp network, built on first use and cached.
+    Return the generated ramp network, built on first use and cached.
 
     :param cache_dir: the cache folder (default_cache_dir() by default; a private temporary
         folder if that cannot be written).
@@ -134,7 +134,7 @@ def network_file(cache_dir: Path | None = None) -> Path:
 
 def scenario_network(scenario: SumoScenario) -> Path:
     """
-    The .net.xml a scenario runs on: network_file() for the project's own, else the net-file of its .sumocfg.
+    Return the .net.xml a scenario runs on: network_file() for the project's own, else the net-file of its .sumocfg.
 
     :raises SumoError: for a missing or unreadable .sumocfg, one without a net-file, or a net-file that is missing.
     """
@@ -199,7 +199,7 @@ class RampNetwork:
 
     def fit(self, road: RoadConfig) -> RoadConfig:
         """
-        The road this network is: road with the network's geometry (FITTED_ROAD; road.dt stays).
+        Return the road this network is: road with the network's geometry (FITTED_ROAD; road.dt stays).
 
         A field that differs from the network is taken from it where it has RoadConfig's default
         (it was not set), and refused otherwise.
@@ -282,7 +282,7 @@ def _load(path: Path, scenario: SumoScenario) -> RampNetwork:
 
 
 def _acceleration_lane(net, path: Path, scenario: SumoScenario):
-    """The acceleration lane of a scenario, checked: it exists, ends hard, and only ramp vehicles may use it."""
+    """Return the acceleration lane of a scenario, checked: it exists, ends hard, and only ramp vehicles may use it."""
     edge_id, index = scenario.acceleration_lane.rsplit('_', 1)
     edge = net.getEdge(edge_id)
     if int(index) >= len(edge.getLanes()) or len(edge.getLanes()) < 2:
@@ -324,8 +324,9 @@ def _check_layout(network: RampNetwork, edges: dict, scenario: SumoScenario) -> 
 
 def write_network(plain_dir: Path, out: Path) -> Path:
     """
-    Build a network from plain XML (build_network) and write it without netconvert's header comment,
-    which holds the date and the input paths: the file a scenario can keep and commit.
+    Build a network from plain XML (build_network) and write it without netconvert's header comment.
+
+    That comment holds the date and the input paths: the file a scenario can keep and commit.
     """
     import re
 
@@ -336,4 +337,3 @@ def write_network(plain_dir: Path, out: Path) -> Path:
     finally:
         built.unlink()
     return out
-

@@ -27,7 +27,7 @@ PREFIX = {'sumo_trained': 'sumo_', 'transfer': 'sumo_transfer_'}
 
 
 def _demoted(lines: list[str]) -> list[str]:
-    """A section one heading level down (## -> ###)."""
+    """Return a section one heading level down (## -> ###)."""
     return ['#' + line if line.startswith('## ') else line for line in lines]
 
 
@@ -43,7 +43,7 @@ def run_section(results: dict, run: str) -> list[str]:
 
 
 def filter_section(transfer: dict) -> list[str]:
-    """The idm_filter in SUMO, where its IDM prior is misspecified."""
+    """Return the section on the idm_filter in SUMO, where its IDM prior is misspecified."""
     if 'idm_filter' not in models_of(transfer, HEADLINE):
         return ['## The IDM filter in SUMO', '', 'The `idm_filter` was not part of this run.', '']
     return ['## The IDM filter in SUMO: a misspecified Bayes limit', '',
@@ -184,7 +184,7 @@ def markdown(result: dict, command: str) -> str:
 
 
 def write_report(result: dict[str, Any], out: Path, command: str, figures: Path | None = None) -> list[Path]:
-    """The figures, the report and its json; returns what it wrote."""
+    """Write the figures, the report and its json; return what it wrote."""
     from nidm_ros.evaluation import report_figures
     folder = figures or out.parent / 'figures'
     paths = []

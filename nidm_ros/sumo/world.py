@@ -72,7 +72,7 @@ LCA_LEFT, LCA_BLOCKED_BY_LEFT_FOLLOWER = 2, 1024
 
 def sumo_options(sim: SimConfig, sumo: SumoConfig, network: RampNetwork, routes: str, seed: int) -> list[str]:
     """
-    The command line of one episode's SUMO run (without the program name).
+    Return the command line of one episode's SUMO run (without the program name).
 
     :param routes: the episode's route file.
     :param seed: SUMO's random seed.
@@ -90,7 +90,7 @@ def sumo_options(sim: SimConfig, sumo: SumoConfig, network: RampNetwork, routes:
 
 
 def sumo_seed(seed: int, index: int) -> int:
-    """SUMO's random seed for episode index of a seed (independent of the spawn's stream)."""
+    """Return SUMO's random seed for episode index of a seed (independent of the spawn's stream)."""
     return int(np.random.SeedSequence([int(seed), int(index), SUMO_SEED_STREAM]).generate_state(1)[0] >> 1)
 
 

@@ -19,7 +19,7 @@ def test_a_drivers_vtype_equals_its_drawn_parameters(index):
         for slot in np.nonzero(drivers.exists[0])[0]:
             t, v = type_id(slot), vehicle_id(slot)
 
-            def drawn(name):
+            def drawn(name, slot=slot):
                 return float(getattr(drivers, name)[0, slot])
             assert libsumo.vehicletype.getTau(t) == drawn('time_headway')
             assert libsumo.vehicletype.getMinGap(t) == drawn('min_gap')

@@ -26,10 +26,10 @@ def test_the_mapping_file_is_the_scenario_the_tests_run():
 
     parameters = yaml.safe_load((LONG_RAMP / 'long_ramp.yaml').read_text())['/**']['ros__parameters']
     assert parameters['world'] == 'sumo'
-    mapped = {name: parameters[f'sumo_{name}'] for name in ('main_edges', 'ramp_edges', 'acceleration_lane',
-                                                           'main_end_edge')}
-    assert SumoScenario(config=SCENARIO.config, **{k: tuple(v) if isinstance(v, list) else v
-                                                    for k, v in mapped.items()}) == SCENARIO
+    names = ('main_edges', 'ramp_edges', 'acceleration_lane', 'main_end_edge')
+    mapped = {name: parameters[f'sumo_{name}'] for name in names}
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in mapped.items()}
+    assert SumoScenario(config=SCENARIO.config, **fields) == SCENARIO
 
 
 def test_the_kept_network_is_netconverts_output_of_its_plain_xml(tmp_path):
