@@ -24,6 +24,12 @@ import tempfile
 import xml.etree.ElementTree as ElementTree
 
 from nidm_ros.sim.config import ConfigError, RoadConfig
+
+# The route and lane names are re-exported (`X as X`): they name parts of the network this module builds.
+from nidm_ros.sumo.config import ACCELERATION_LANE as ACCELERATION_LANE
+from nidm_ros.sumo.config import MAIN_ROAD_END_EDGE as MAIN_ROAD_END_EDGE
+from nidm_ros.sumo.config import MAIN_ROUTE as MAIN_ROUTE
+from nidm_ros.sumo.config import RAMP_ROUTE as RAMP_ROUTE
 from nidm_ros.sumo.config import SumoError, SumoScenario
 
 NETWORK_DIR = Path(__file__).with_name('network')
