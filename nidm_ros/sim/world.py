@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -270,7 +270,7 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, command: Comm
 
 def _frozen(cls: type, **fields):
     """Build an instance of a frozen dataclass from all its fields, without its generated __init__ (the same object)."""
-    instance = object.__new__(cls)
+    instance: Any = object.__new__(cls)
     instance.__dict__.update(fields)
     return instance
 

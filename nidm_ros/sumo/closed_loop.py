@@ -302,7 +302,7 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
 
 def _stack(traces: list[list[_Trace]]) -> dict[str, NDArray | None]:
     """Per episode its n traces (B_e, ...) -> Rollouts fields (m, n, ...), drivers in episode order."""
-    out = {}
+    out: dict[str, NDArray | None] = {}
     for f in fields(_Trace):
         per_episode = [[getattr(trace, f.name) for trace in episode] for episode in traces]
         if any(v is None for episode in per_episode for v in episode):

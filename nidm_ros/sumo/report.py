@@ -91,7 +91,9 @@ def verdict(runs: dict[str, dict]) -> list[str]:
         c = None if results is None else results['groups'].get(HEADLINE, {}).get('comparisons', {})
         if not c:
             continue
-        better, worse, tied = [], [], []
+        better: list[str] = []
+        worse: list[str] = []
+        tied: list[str] = []
         for name, comparison in c.items():
             other = name.split('_vs_', 1)[1]
             i = step_index(pooled(results, HEADLINE, 'nidm'), 5)
@@ -187,7 +189,7 @@ def write_report(result: dict[str, Any], out: Path, command: str, figures: Path 
     """Write the figures, the report and its json; return what it wrote."""
     from nidm_ros.evaluation import report_figures
     folder = figures or out.parent / 'figures'
-    paths = []
+    paths: list[Path] = []
     for run, prefix in PREFIX.items():
         if run in result['runs']:
             paths += report_figures.rwse_figures(result['runs'][run], folder, prefix).values()
