@@ -287,9 +287,9 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
     try:
         with torch.no_grad():
             for index in episodes:
-                truth, episode_traces = _run_episode(policy, scaler, generator, sim_config, sumo, network, protocol,
-                                                     index, bar)
-                truths.append(truth)
+                episode_truth, episode_traces = _run_episode(policy, scaler, generator, sim_config, sumo, network,
+                                                             protocol, index, bar)
+                truths.append(episode_truth)
                 traces.append(episode_traces)
     finally:
         if bar is not None:

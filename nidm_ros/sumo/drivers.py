@@ -115,8 +115,8 @@ def routes_xml(position: NDArray[np.float64], speed: NDArray[np.float64], driver
     :param speed: (episodes, vehicles) spawned speeds [m/s].
     """
     lines = ['<routes>']
-    for slot in np.nonzero(drivers.exists[row])[0]:
-        slot = int(slot)
+    for found in np.nonzero(drivers.exists[row])[0]:
+        slot = int(found)
         lines.append('    <vType ' + _attributes(vehicle_type(drivers, row, slot, sim, sumo)) + '/>')
         on_ramp = bool(drivers.starts_on_ramp[row, slot])
         front = float(position[row, slot] + 0.5 * drivers.length[row, slot])

@@ -99,8 +99,8 @@ def join_logs(seed: int, indices: list[int], results: list[tuple[dict[str, NDArr
 
 def _run_chunk(config: SimConfig, sumo: SumoConfig, network: tuple[str, SumoScenario], seed: int,
                indices: list[int], steps: int) -> list[tuple[dict[str, NDArray], Drivers]]:
-    network = RampNetwork.load(Path(network[0]), network[1])
-    return [run_episode(config, seed, k, steps, sumo, network) for k in indices]
+    loaded = RampNetwork.load(Path(network[0]), network[1])
+    return [run_episode(config, seed, k, steps, sumo, loaded) for k in indices]
 
 
 def simulate(config: SimConfig, seed: int, episodes: int | Iterable[int], steps: int | None = None,
