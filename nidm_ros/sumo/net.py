@@ -25,11 +25,11 @@ import xml.etree.ElementTree as ElementTree
 
 from nidm_ros.sim.config import ConfigError, RoadConfig
 
-# The route and lane names are re-exported (`X as X`): they name parts of the network this module builds.
-from nidm_ros.sumo.config import ACCELERATION_LANE as ACCELERATION_LANE
-from nidm_ros.sumo.config import MAIN_ROAD_END_EDGE as MAIN_ROAD_END_EDGE
-from nidm_ros.sumo.config import MAIN_ROUTE as MAIN_ROUTE
-from nidm_ros.sumo.config import RAMP_ROUTE as RAMP_ROUTE
+# Re-exported (`X as X`, and noqa for flake8): the route and lane names of the network built here.
+from nidm_ros.sumo.config import ACCELERATION_LANE as ACCELERATION_LANE  # noqa: F401
+from nidm_ros.sumo.config import MAIN_ROAD_END_EDGE as MAIN_ROAD_END_EDGE  # noqa: F401
+from nidm_ros.sumo.config import MAIN_ROUTE as MAIN_ROUTE  # noqa: F401
+from nidm_ros.sumo.config import RAMP_ROUTE as RAMP_ROUTE  # noqa: F401
 from nidm_ros.sumo.config import SumoError, SumoScenario
 
 NETWORK_DIR = Path(__file__).with_name('network')
