@@ -14,18 +14,23 @@ is what the world uses to place vehicles and to map SUMO lanes to the built-in w
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
+from functools import lru_cache
 import hashlib
 import os
+from pathlib import Path
 import subprocess
 import tempfile
 import xml.etree.ElementTree as ElementTree
-from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 
 from nidm_ros.sim.config import ConfigError, RoadConfig
-from nidm_ros.sumo.config import (ACCELERATION_LANE, MAIN_ROAD_END_EDGE, MAIN_ROUTE, RAMP_ROUTE, SumoError,
-                                  SumoScenario)
+
+# Re-exported (`X as X`, and noqa for flake8): the route and lane names of the network built here.
+from nidm_ros.sumo.config import ACCELERATION_LANE as ACCELERATION_LANE  # noqa: F401
+from nidm_ros.sumo.config import MAIN_ROAD_END_EDGE as MAIN_ROAD_END_EDGE  # noqa: F401
+from nidm_ros.sumo.config import MAIN_ROUTE as MAIN_ROUTE  # noqa: F401
+from nidm_ros.sumo.config import RAMP_ROUTE as RAMP_ROUTE  # noqa: F401
+from nidm_ros.sumo.config import SumoError, SumoScenario
 
 NETWORK_DIR = Path(__file__).with_name('network')
 """The plain-XML description that the project keeps."""
@@ -52,7 +57,7 @@ FITTED_ROAD = ('main_length', 'ramp_start', 'ramp_end', 'lane_width')
 
 
 def sumo_home() -> Path:
-    """The eclipse-sumo installation (SUMO_HOME) of this environment."""
+    """Return the eclipse-sumo installation (SUMO_HOME) of this environment."""
     try:
         import sumo
     except ImportError:
@@ -62,7 +67,7 @@ def sumo_home() -> Path:
 
 
 def sumo_version() -> str:
-    """The installed SUMO version, e.g. '1.28.0'."""
+    """Return the installed SUMO version, e.g. '1.28.0'."""
     from importlib.metadata import version
     return version('eclipse-sumo')
 
@@ -113,7 +118,7 @@ def build_network(out: Path, plain_dir: Path = NETWORK_DIR) -> Path:
 
 def network_file(cache_dir: Path | None = None) -> Path:
     """
-    The generated ramp network, built on first use and cached.
+    Return the generated ramp network, built on first use and cached.
 
     :param cache_dir: the cache folder (default_cache_dir() by default; a private temporary
         folder if that cannot be written).
@@ -135,7 +140,7 @@ def network_file(cache_dir: Path | None = None) -> Path:
 
 def scenario_network(scenario: SumoScenario) -> Path:
     """
-    The .net.xml a scenario runs on: network_file() for the project's own, else the net-file of its .sumocfg.
+    Return the .net.xml a scenario runs on: network_file() for the project's own, else the net-file of its .sumocfg.
 
     :raises SumoError: for a missing or unreadable .sumocfg, one without a net-file, or a net-file that is missing.
     """
@@ -200,7 +205,7 @@ class RampNetwork:
 
     def fit(self, road: RoadConfig) -> RoadConfig:
         """
-        The road this network is: road with the network's geometry (FITTED_ROAD; road.dt stays).
+        Return the road this network is: road with the network's geometry (FITTED_ROAD; road.dt stays).
 
         A field that differs from the network is taken from it where it has RoadConfig's default
         (it was not set), and refused otherwise.
@@ -214,7 +219,7 @@ class RampNetwork:
                 continue
             if wanted != getattr(default, name):
                 raise ConfigError(f'road.{name} = {wanted:g} m, but the SUMO network ({self.path}) has '
-                                  f'{value:g} m: the SUMO world runs on the network\'s road (leave road.{name} unset)')
+                                  f"{value:g} m: the SUMO world runs on the network's road (leave road.{name} unset)")
             changes[name] = value
         return dataclasses.replace(road, **changes) if changes else road
 
@@ -283,7 +288,7 @@ def _load(path: Path, scenario: SumoScenario) -> RampNetwork:
 
 
 def _acceleration_lane(net, path: Path, scenario: SumoScenario):
-    """The acceleration lane of a scenario, checked: it exists, ends hard, and only ramp vehicles may use it."""
+    """Return the acceleration lane of a scenario, checked: it exists, ends hard, and only ramp vehicles may use it."""
     edge_id, index = scenario.acceleration_lane.rsplit('_', 1)
     edge = net.getEdge(edge_id)
     if int(index) >= len(edge.getLanes()) or len(edge.getLanes()) < 2:
@@ -317,7 +322,7 @@ def _check_layout(network: RampNetwork, edges: dict, scenario: SumoScenario) -> 
             xs, ys = zip(*lane.getShape())
             if any(b < a for a, b in zip(xs, xs[1:])) or max(abs(v - y) for v in ys) > SHAPE_TOLERANCE:
                 raise SumoError(f'{network.path}: lane {lane.getID()} must run straight along +x at y = {y:g} m '
-                                '(the built-in world\'s coordinates; see docs/sumo.md)')
+                                "(the built-in world's coordinates; see docs/sumo.md)")
             if abs(lane.getWidth() - width) > SHAPE_TOLERANCE:
                 raise SumoError(f'{network.path}: lane {lane.getID()} is {lane.getWidth():g} m wide, the '
                                 f'acceleration lane {width:g} m: every lane must have the same width')
@@ -325,8 +330,9 @@ def _check_layout(network: RampNetwork, edges: dict, scenario: SumoScenario) -> 
 
 def write_network(plain_dir: Path, out: Path) -> Path:
     """
-    Build a network from plain XML (build_network) and write it without netconvert's header comment,
-    which holds the date and the input paths: the file a scenario can keep and commit.
+    Build a network from plain XML (build_network) and write it without netconvert's header comment.
+
+    That comment holds the date and the input paths: the file a scenario can keep and commit.
     """
     import re
 
@@ -337,4 +343,3 @@ def write_network(plain_dir: Path, out: Path) -> Path:
     finally:
         built.unlink()
     return out
-
