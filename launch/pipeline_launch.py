@@ -18,11 +18,11 @@ holds every step from the first. Discovery stays on this machine
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless discovery_range:=SUBNET is given.
 """
 
+from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler, SetEnvironmentVariable
 from launch.conditions import IfCondition
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
-from launch.launch_description import LaunchDescription
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
