@@ -205,7 +205,7 @@ def _run_trace(driver: _Driver, episode: SumoEpisode, prev_accel: NDArray[np.flo
         if attention is None:
             has_attention = False
         else:
-            out.attention[:, t] = attention
+            out.attention[:, t] = attention  # type: ignore[index]  # allocated with attention
         state, record = episode.step(command, labels)
         labels = interaction_labels(state, episode.blocked_left, drivers, config)
         prev = record.accel
@@ -297,7 +297,7 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
     truth = join_logs(protocol.seed, episodes, truths)  # every episode is padded to max_vehicles
     futures = true_futures(truth, predicted_mask(truth.drivers), protocol.history_steps, protocol.horizon_steps,
                            sim_config)
-    return Rollouts(**futures, **_stack(traces), dt=sim_config.road.dt)
+    return Rollouts(**futures, **_stack(traces), dt=sim_config.road.dt)  # type: ignore[arg-type]  # fields by name
 
 
 def _stack(traces: list[list[_Trace]]) -> dict[str, NDArray | None]:

@@ -279,7 +279,7 @@ def _load(path: Path, scenario: SumoScenario) -> RampNetwork:
     end = edges[scenario.main_end_edge].getLane(edge_lane[scenario.main_end_edge][False])
     network = RampNetwork(
         path=path, main_route=scenario.main_edges, ramp_route=scenario.ramp_edges, ramp_lanes=ramp_lanes,
-        edge_start=edge_start, edge_lane=edge_lane,
+        edge_start=edge_start, edge_lane=edge_lane,  # type: ignore[arg-type]  # each side has a lane
         main_center=float(main_lane.getShape()[0][1]), ramp_center=float(acceleration.getShape()[0][1]),
         lane_width=float(acceleration.getWidth()), ramp_start=float(acceleration.getShape()[0][0]),
         ramp_end=float(acceleration.getShape()[-1][0]), main_length=float(end.getShape()[-1][0]))

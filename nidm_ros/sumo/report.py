@@ -88,7 +88,9 @@ def verdict(runs: dict[str, dict]) -> list[str]:
     lines = []
     for run in ('builtin', 'transfer', 'sumo_trained'):
         results = runs.get(run)
-        c = None if results is None else results['groups'].get(HEADLINE, {}).get('comparisons', {})
+        if results is None:
+            continue
+        c = results['groups'].get(HEADLINE, {}).get('comparisons', {})
         if not c:
             continue
         better: list[str] = []
@@ -114,25 +116,31 @@ def verdict(runs: dict[str, dict]) -> list[str]:
             *lines, '']
 
 
+def _at_5s(results: dict | None) -> dict[str, float]:
+    """Each learned model's position RWSE at 5 s in a run, where it was run and is not zero."""
+    values = {m: _rwse(results, m, 5) for m in ('mlp', 'lstm', 'latent_mlp', 'cvae', 'nidm')}
+    return {m: v for m, v in values.items() if v}
+
+
 def _transfer_sentences(runs: dict[str, dict]) -> list[str]:
     """How much each model's error grows from its own world to SUMO, and what SUMO-training recovers."""
     builtin, transfer, trained = runs.get('builtin'), runs.get('transfer'), runs.get('sumo_trained')
-    growth = {m: _rwse(transfer, m, 5) / _rwse(builtin, m, 5) for m in ('mlp', 'lstm', 'latent_mlp', 'cvae', 'nidm')
-              if _rwse(transfer, m, 5) and _rwse(builtin, m, 5)}
+    moved, own, sumo = _at_5s(transfer), _at_5s(builtin), _at_5s(trained)
+    growth = {m: moved[m] / own[m] for m in moved if m in own}
     lines = []
     if 'nidm' in growth and len(growth) > 1:
-        ranked = sorted(growth, key=growth.get)
+        ranked = sorted(growth, key=lambda m: growth[m])
         lines.append(f"- **Transfer:** moved from the built-in world to SUMO, NIDM's RWSE at 5 s grows by a factor "
                      f'{growth["nidm"]:.2f}, rank {ranked.index("nidm") + 1} of {len(growth)} (smallest growth first: '
                      + ', '.join(f'{NAMES[m]} {growth[m]:.2f}' for m in ranked) + '). '
                      + ('The IDM structure carries over better than the unstructured models.' if ranked[0] == 'nidm'
                         else 'The IDM structure does not make NIDM the model that transfers best.'))
-    if transfer is not None and trained is not None and _rwse(trained, 'nidm', 5) and _rwse(transfer, 'nidm', 5):
-        gains = {m: _rwse(transfer, m, 5) - _rwse(trained, m, 5) for m in growth if _rwse(trained, m, 5)}
+    if 'nidm' in sumo and 'nidm' in moved:
+        gains = {m: moved[m] - sumo[m] for m in growth if m in sumo}
         lines.append('- **Training in SUMO** changes the RWSE at 5 s by '
                      + ', '.join(f'{NAMES[m]} {-g:+.2f} m' for m, g in gains.items()) + ' against the transfer.')
     f_rwse, n_rwse = _rwse(transfer, 'idm_filter', 5), _rwse(transfer, 'nidm', 5)
-    if f_rwse and n_rwse:
+    if f_rwse and n_rwse and transfer is not None:
         lines.append(f'- **The misspecified filter:** in SUMO the idm_filter reaches {f_rwse:.2f} m at 5 s against '
                      f"NIDM's {n_rwse:.2f} m (transfer); "
                      + _filter_verdict(transfer))
