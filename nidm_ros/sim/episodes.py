@@ -152,7 +152,8 @@ def simulate(config: SimConfig, seed: int, episodes: int | Iterable[int], steps:
         starts = tqdm(starts, desc='simulating', unit='chunk', leave=False)
     for first in starts:
         rows = slice(first, first + chunk)
-        kernel.run_episodes(kernel.Traffic(*(a[rows] for a in traffic)), road,  # type: ignore[arg-type]  # mixed-dtype fields
-                            kernel.EpisodeArrays(*(a[rows] for a in log)))  # type: ignore[arg-type]  # (untypable generator)
+        # mypy cannot type the generators of mixed-dtype fields below
+        kernel.run_episodes(kernel.Traffic(*(a[rows] for a in traffic)), road,  # type: ignore[arg-type]
+                            kernel.EpisodeArrays(*(a[rows] for a in log)))  # type: ignore[arg-type]
     return EpisodeLog(seed=int(seed), episode_index=np.asarray(indices, dtype=np.int64), drivers=drivers,
                       **log._asdict())

@@ -76,7 +76,7 @@ def log_steps(episode: SumoEpisode, steps: int) -> dict[str, NDArray]:
         blocked.append(episode.blocked_left)
         crashed.append(crash)
     trace = {name: np.concatenate([getattr(s, name) for s in states]) for name, _ in LOGGED_STATE}  # (steps + 1, V)
-    now = TrafficState(**{name: trace[name][:-1] for name, _ in LOGGED_STATE},  # type: ignore[arg-type]  # fields by name
+    now = TrafficState(**{name: trace[name][:-1] for name, _ in LOGGED_STATE},  # type: ignore[arg-type]
                        attended=np.full((steps, drivers.exists.shape[1]), NO_VEHICLE, np.int64))
     leader, merger, attention, _ = interaction_labels(now, np.concatenate(blocked[:-1]), drivers, config)
     exists = np.broadcast_to(drivers.exists, now.position.shape)
