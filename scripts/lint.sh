@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Run every linter the tests run (tests/test_lint.py, test_flake8.py, test_pep257.py), with their output:
+# Run every linter the tests run (tests/test_lint.py), with their output:
 # ruff, mypy on the package, and ament's flake8 and pep257 checks as a colcon test of a ROS 2 package runs them.
 set -uo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
