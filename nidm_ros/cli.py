@@ -1,7 +1,8 @@
 """
 nidm: the command line of nidm_ros.
 
-Examples:
+Examples
+--------
   nidm simulate --episodes 3 --seed 7                 # print a summary of three episodes
   nidm simulate --episodes 500 --out runs/episodes.npz
   nidm dataset --out data/dataset.npz                  # the default 500-episode training set
@@ -10,6 +11,7 @@ Examples:
   nidm evaluate                                        # the paper's protocol, writes docs/results.md
   nidm cross-world                                     # the models in SUMO, writes docs/results_sumo.md
   nidm demo                                            # the whole ROS 2 pipeline on the shipped model
+
 """
 
 from __future__ import annotations

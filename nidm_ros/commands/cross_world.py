@@ -7,10 +7,12 @@ idm_filter, with SUMO's own drivers as the anchor, and sets the built-in world's
 them (from docs/results.json when it holds the same seeds and sizes, else run here). The flags
 are the fields of nidm_ros.sumo.cross_world.CrossWorldConfig.
 
-Examples:
+Examples
+--------
   nidm cross-world                                     # the default run: one seed (about 20 min on 2 cores)
   nidm cross-world --seeds 7 11 23 31 43               # the five seeds of nidm evaluate (five times as long)
   nidm cross-world --models nidm cvae --trajectories 20 --samples 2 --out runs/sumo/results_sumo.md
+
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(CrossWorldConfig):
         default = f.default
         shown = ' '.join(map(str, default)) if isinstance(default, tuple) else default
-        kwargs = dict(default=default, dest=f.name, help=f'{docs.get(f.name, "")} (default: {shown})')
+        kwargs = {'default': default, 'dest': f.name, 'help': f'{docs.get(f.name, "")} (default: {shown})'}
         flag = '--' + f.name.replace('_', '-')
         if isinstance(default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
@@ -51,7 +53,7 @@ def config_from_args(args: argparse.Namespace) -> CrossWorldConfig:
 
 
 def command_line(config: CrossWorldConfig, out: Path) -> str:
-    """The `nidm cross-world` line that reproduces a run (only the flags that differ from the defaults)."""
+    """Return the `nidm cross-world` line that reproduces a run (only the flags that differ from the defaults)."""
     parts = ['nidm cross-world']
     for f in dataclasses.fields(CrossWorldConfig):
         value = getattr(config, f.name)

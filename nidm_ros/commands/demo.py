@@ -9,33 +9,36 @@ the bag with every message it received), analyzes the bag (`nidm analyze`) and p
 the collisions among the predicted rollouts and where the plots are. DDS stays on this machine
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) in a domain of its own unless ROS_DOMAIN_ID is set.
 
-Examples:
+Examples
+--------
   nidm demo
   nidm demo --episodes 5 --rate 20 --model cvae
   nidm demo --world sumo                                          # SUMO's traffic, the same pipeline
   nidm demo --bag recordings/sample --episodes 3 --samples 10     # regenerate the sample recording
+
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import random
 import sys
 import time
-from pathlib import Path
 
 from nidm_ros.cli import CommandError
 from nidm_ros.nodes.pipeline import PipelineError, run_pipeline
-from nidm_ros.worlds import WORLDS, check_world
+from nidm_ros.worlds import check_world, WORLDS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `nidm demo`."""
+    """Build the options of `nidm demo`."""
     parser.add_argument('--episodes', type=int, default=3, help='episodes to simulate (default 3)')
     parser.add_argument('--steps', type=int, default=200, help='steps per episode (default 200, 20 s)')
     parser.add_argument('--world', default='builtin',
-                        help=f"the simulator's world: {' or '.join(WORLDS)} (default builtin; sumo: Eclipse SUMO's drivers)")
+                        help=f"the simulator's world: {' or '.join(WORLDS)} "
+                             "(default builtin; sumo: Eclipse SUMO's drivers)")
     parser.add_argument('--seed', type=int, default=2023, help='simulator seed (default 2023, not the training seed)')
     parser.add_argument('--rate', type=float, default=10.0, help='real-time factor of the simulator (default 10)')
     parser.add_argument('--model', default='nidm', help='shipped model to predict with (default nidm)')
@@ -47,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def environment() -> dict[str, str]:
-    """The nodes' environment: discovery on localhost only, a domain of its own, the ament index of this venv."""
+    """Return the nodes' environment: discovery on localhost only, a domain of its own, the ament index of this venv."""
     env = dict(os.environ)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(1, 100)))
@@ -88,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
     except PipelineError as error:
         raise CommandError(str(error)) from None
     if any(run.codes.values()):
-        raise CommandError('a node did not stop cleanly: ' + ', '.join(f'{n} exit code {c}' for n, c in run.codes.items())
+        raise CommandError('a node did not stop cleanly: '
+                           + ', '.join(f'{n} exit code {c}' for n, c in run.codes.items())
                            + '\n' + run.nodes['evaluator'].tail())
     print(f'[demo] pipeline done in {time.monotonic() - started:.0f} s; recorded {run.closed_bag() or bag}', flush=True)
 

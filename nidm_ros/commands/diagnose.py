@@ -6,9 +6,11 @@ RWSE, the share of truths outside the samples, rank-histogram KS, θ_IDM coverag
 merger attention (nidm_ros.learning.diagnose). By default on the calibration split the training
 held out of its validation loss. The closed-loop evaluation proper is `nidm evaluate`.
 
-Examples:
+Examples
+--------
   nidm diagnose models/nidm.pt models/cvae.pt
   nidm diagnose models/calibrated/nidm.pt --windows 500 --json runs/diagnosis.json
+
 """
 
 from __future__ import annotations
@@ -63,8 +65,8 @@ def _print(path: Path, out: dict) -> None:
         print(f'  truth outside the samples at {outside} (calibrated {100 * out["calibrated_outside"]:.1f} %); '
               f'rank KS {ks} (calibrated {out["calibrated_rank_ks"]:.3f})')
     if 'theta_coverage' in out:
-        print('  θ_IDM inside the central 90 %: ' + ', '.join(f'{k} {100 * v:.1f} %' for k, v in
-                                                         out['theta_coverage'].items())
+        print('  θ_IDM inside the central 90 %: '
+              + ', '.join(f'{k} {100 * v:.1f} %' for k, v in out['theta_coverage'].items())
               + f' (calibrated {100 * out["calibrated_theta_coverage"]:.1f} %)')
     if 'spearman' in out:
         print('  Spearman ρ of θ_IDM vs truth: ' + ', '.join(f'{k} {v:.3f}' for k, v in out['spearman'].items()))

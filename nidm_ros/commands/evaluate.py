@@ -1,4 +1,4 @@
-"""
+r"""
 Evaluate the shipped models and write the report: docs/results.md, docs/results.json, docs/figures/.
 
 Runs every model through the paper's closed-loop protocol (the merger reacting) in every
@@ -6,11 +6,13 @@ scenario, the authors' protocol (the merger replaying) and the service protocol 
 fed scene by scene, with two oracle ablations), on five fresh seeds, pooled with 95 % intervals.
 The flags are the fields of nidm_ros.evaluation.evaluate.EvaluationConfig.
 
-Examples:
+Examples
+--------
   nidm evaluate                                        # everything (about 10 minutes on 2 cores)
-  nidm evaluate --models nidm cvae --seeds 7 --scenarios default --protocols closed_loop \\
+  nidm evaluate --models nidm cvae --seeds 7 --scenarios default --protocols closed_loop \
       --out runs/eval/results.md
   nidm evaluate --scenarios dense --set scenario.vehicle_counts=[12] --out runs/dense12/results.md
+
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from nidm_ros.evaluation.evaluate import MODEL_ORDER, PROTOCOLS, EvaluationConfig
+from nidm_ros.evaluation.evaluate import EvaluationConfig, MODEL_ORDER, PROTOCOLS
 from nidm_ros.evaluation.scenarios import SCENARIOS
 from nidm_ros.nodes.params import field_docs
 from nidm_ros.worlds import WORLDS
@@ -39,8 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default = getattr(defaults, f.name)
         flag = '--' + FLAGS.get(f.name, f.name).replace('_', '-')
         shown = ' '.join(map(str, default)) if isinstance(default, tuple) else default
-        kwargs = dict(default=default, help=f'{docs.get(f.name, "")} (default: {shown or "none"})',
-                      dest=f.name, choices=CHOICES.get(f.name))
+        kwargs = {'default': default, 'help': f'{docs.get(f.name, "")} (default: {shown or "none"})',
+                  'dest': f.name, 'choices': CHOICES.get(f.name)}
         flags = [flag] + ([ALIASES[f.name]] if f.name in ALIASES else [])
         if f.name in FLAGS:  # repeatable: --set a=1 --set b=2
             parser.add_argument(*flags, action='append', metavar='KEY=VALUE', **{**kwargs, 'default': []})
@@ -60,7 +62,7 @@ def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
 
 
 def command_line(config: EvaluationConfig, out: Path) -> str:
-    """The `nidm evaluate` line that reproduces a run (only the flags that differ from the defaults)."""
+    """Return the `nidm evaluate` line that reproduces a run (only the flags that differ from the defaults)."""
     defaults = EvaluationConfig()
     parts = ['nidm evaluate']
     for f in dataclasses.fields(EvaluationConfig):

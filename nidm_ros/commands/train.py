@@ -12,9 +12,11 @@ Runs on more processes with torchrun (gloo; one node, loopback only by default):
       -m nidm_ros.cli train --model nidm ...
 --batch-size is the global batch, split over the processes (each takes its share of every batch).
 
-Examples:
+Examples
+--------
   nidm train --model nidm --dataset data/dataset.npz --out models/nidm.pt --epochs 6 --seed 2021
   nidm train --model mlp --epochs 20 --set hidden=64
+
 """
 
 from __future__ import annotations
@@ -22,8 +24,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-from typing import Any
 from pathlib import Path
+from typing import Any
 
 import torch.distributed as dist
 
@@ -32,14 +34,14 @@ from nidm_ros.configuration import ConfigError, with_overrides
 from nidm_ros.data.dataset import Dataset
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.objective import RolloutLossConfig
-from nidm_ros.learning.registry import LEARNED_MODELS, default_config
-from nidm_ros.learning.train import TrainConfig, TrainingError, train
+from nidm_ros.learning.registry import default_config, LEARNED_MODELS
+from nidm_ros.learning.train import train, TrainConfig, TrainingError
 
 DEFAULT_DATASET = Path('data/dataset.npz')
 
 
 def _flag_type(default: Any) -> Any:
-    """The argparse type of a field: booleans parse true/false, the rest their default's type."""
+    """Return the argparse type of a field: booleans parse true/false, the rest their default's type."""
     if isinstance(default, bool):
         return _boolean
     return type(default)
@@ -63,7 +65,7 @@ def _flag_fields() -> list[tuple[str, Any]]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--model', required=True, choices=sorted(LEARNED_MODELS), help='which model to train')
-    parser.add_argument('--dataset', type=Path, default=DEFAULT_DATASET, 
+    parser.add_argument('--dataset', type=Path, default=DEFAULT_DATASET,
                         help=f'dataset file (default {DEFAULT_DATASET})')
     parser.add_argument('--out', type=Path, default=None, help='checkpoint file (default models/<model>.pt)')
     for name, value in _flag_fields():
@@ -75,7 +77,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def config_of_arguments(args: argparse.Namespace) -> TrainConfig:
-    """The TrainConfig that parsed flags name (ConfigError for values it refuses)."""
+    """Return the TrainConfig that parsed flags name (ConfigError for values it refuses)."""
     top = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig) if f.name != 'rollout_loss'}
     rollout_loss = RolloutLossConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(RolloutLossConfig)})
     return TrainConfig(**top, rollout_loss=rollout_loss)

@@ -28,7 +28,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nidm_ros.evaluation.intervals import BootstrapConfig, Statistic, bootstrap, pool_seeds, ratio, resample_weights
+from nidm_ros.evaluation.intervals import bootstrap, BootstrapConfig, pool_seeds, ratio, resample_weights, Statistic
 from nidm_ros.evaluation.metrics import inside_interval
 
 MISS_THRESHOLD = 2.0
@@ -41,7 +41,7 @@ RELIABILITY_LEVELS = tuple(round(0.1 * k, 1) for k in range(1, 10))
 
 def horizon_indices(seconds: Sequence[float], dt: float, steps: int) -> NDArray[np.int64]:
     """
-    Indices of the horizon steps that end at the given times.
+    Return the indices of the horizon steps that end at the given times.
 
     :param seconds: times after the start of the prediction [s], multiples of dt.
     :param dt: the step Δt [s].
@@ -340,7 +340,7 @@ def _check_shapes(predicted: NDArray, true: NDArray) -> None:
 
 
 def _at_steps(predicted: ArrayLike, true: ArrayLike, steps: ArrayLike | None) -> tuple[NDArray, NDArray]:
-    """The samples (m, n, S) and the truth (m, S) at the chosen steps."""
+    """Return the samples (m, n, S) and the truth (m, S) at the chosen steps."""
     predicted, true = np.asarray(predicted, np.float64), np.asarray(true, np.float64)
     _check_shapes(predicted, true)
     steps = _steps(steps, predicted.shape[2])

@@ -18,17 +18,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
+import torch
 
 from nidm_ros.data.dataset import Scaler
-from nidm_ros.data.features import N_FEATURES, episode_tracks, scene_features, standardize
+from nidm_ros.data.features import episode_tracks, N_FEATURES, scene_features, standardize
 from nidm_ros.learning.policy import DriverPolicy
-from nidm_ros.prediction.joint import Scripts, joint_rollout
-from nidm_ros.sim.config import DRIVER_PARAMETERS, IDM_PARAMETERS, ConfigError, SimConfig
+from nidm_ros.prediction.joint import joint_rollout, Scripts
+from nidm_ros.sim.config import ConfigError, DRIVER_PARAMETERS, IDM_PARAMETERS, SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import EpisodeLog, simulate
-from nidm_ros.sim.world import NO_VEHICLE, TrafficState, find_neighbours
+from nidm_ros.sim.world import find_neighbours, NO_VEHICLE, TrafficState
 
 MERGER_MODES = ('react', 'replay')
 """How the on-ramp vehicle is driven in the closed loop."""
@@ -156,7 +156,7 @@ def predicted_mask(drivers: Drivers) -> NDArray[np.bool_]:
 
 
 def _state_at(log: EpisodeLog, t: int) -> TrafficState:
-    """The logged state at step t (with the attention it carries from step t − 1)."""
+    """Return the logged state at step t (with the attention it carries from step t − 1)."""
     attended = np.where(log.attention[:, t - 1], log.merger[:, t - 1], NO_VEHICLE) if t > 0 else \
         np.full(log.position[:, 0].shape, NO_VEHICLE)
     return TrafficState(**{n: getattr(log, n)[:, t] for n in ('position', 'speed', 'lateral', 'lane', 'merge_state')},
@@ -194,7 +194,8 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
     merges = truth.merge_decision[:, h0:h0 + horizon].astype(np.int8)
     scripts = Scripts(accel=replay, speed=np.full(replay.shape, np.nan), merge=merges)
     joint = joint_rollout(policy, scaler, _state_at(truth, h0), truth.drivers, truth.accel[:, h0 - 1], mask,
-                          history, k, horizon, sim_config, scripts, generator=torch.Generator().manual_seed(generator_seed),
+                          history, k, horizon, sim_config, scripts,
+                          generator=torch.Generator().manual_seed(generator_seed),
                           progress=f'closed loop {policy.model_name}' if progress else None, history_channels=channels)
 
     def per_driver(a: NDArray | None) -> NDArray | None:
@@ -225,7 +226,7 @@ def _true_headway(log: EpisodeLog, t: int, config: SimConfig) -> NDArray[np.floa
 def driver_histories(truth: EpisodeLog, sim_config: SimConfig, mask: NDArray[np.bool_], history_steps: int,
                      scaler: Scaler | None) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """
-    The predicted drivers' histories from the ground truth: rows h0−H+1 .. h0 of their tracks.
+    Return the predicted drivers' histories from the ground truth: rows h0−H+1 .. h0 of their tracks.
 
     :param mask: (E, V) the predicted drivers (`predicted_mask`); B = mask.sum(), in np.nonzero order.
     :param history_steps: h0, the steps of true history.
@@ -246,19 +247,20 @@ def driver_histories(truth: EpisodeLog, sim_config: SimConfig, mask: NDArray[np.
 
 def true_futures(truth: EpisodeLog, mask: NDArray[np.bool_], history_steps: int, horizon: int,
                  sim_config: SimConfig) -> dict[str, NDArray]:
-    """The Rollouts fields of the ground truth (true_*, the drivers and where they are) of the masked drivers."""
+    """Return the Rollouts fields of the ground truth (true_*, the drivers and where they are) of the masked drivers."""
     ctrl_e, ctrl_v = np.nonzero(mask)  # (B,)
     h0 = history_steps
     after, during = slice(h0 + 1, h0 + horizon + 1), slice(h0, h0 + horizon)
     headway = np.stack([_true_headway(truth, t, sim_config) for t in range(h0 + 1, h0 + horizon + 1)], axis=1)
-    return dict(
-        true_position=truth.position[:, after][ctrl_e, :, ctrl_v], true_speed=truth.speed[:, after][ctrl_e, :, ctrl_v],
-        true_accel=truth.accel[:, during][ctrl_e, :, ctrl_v], true_headway=headway[ctrl_e, :, ctrl_v],
-        true_attention=truth.attention[:, during][ctrl_e, :, ctrl_v],
-        true_merger_exists=(truth.merger[:, during] != NO_VEHICLE)[ctrl_e, :, ctrl_v],
-        true_parameters=np.stack([getattr(truth.drivers, n)[ctrl_e, ctrl_v] for n in IDM_PARAMETERS], axis=1),
-        aggressiveness=truth.drivers.aggressiveness[ctrl_e, ctrl_v],
-        episode=truth.episode_index[ctrl_e], vehicle=ctrl_v.astype(np.int64))
+    return {
+        'true_position': truth.position[:, after][ctrl_e, :, ctrl_v],
+        'true_speed': truth.speed[:, after][ctrl_e, :, ctrl_v],
+        'true_accel': truth.accel[:, during][ctrl_e, :, ctrl_v], 'true_headway': headway[ctrl_e, :, ctrl_v],
+        'true_attention': truth.attention[:, during][ctrl_e, :, ctrl_v],
+        'true_merger_exists': (truth.merger[:, during] != NO_VEHICLE)[ctrl_e, :, ctrl_v],
+        'true_parameters': np.stack([getattr(truth.drivers, n)[ctrl_e, ctrl_v] for n in IDM_PARAMETERS], axis=1),
+        'aggressiveness': truth.drivers.aggressiveness[ctrl_e, ctrl_v],
+        'episode': truth.episode_index[ctrl_e], 'vehicle': ctrl_v.astype(np.int64)}
 
 
 def bumper_gap(position: NDArray[np.float64], length: NDArray[np.float64],
@@ -304,7 +306,7 @@ class SimulatorPolicy(DriverPolicy):
 
 def simulator_policy_for(sim_config: SimConfig, protocol: ProtocolConfig,
                          episodes: list[int]) -> SimulatorPolicy:
-    """The SimulatorPolicy holding the true parameters of the predicted drivers of these episodes."""
+    """Build the SimulatorPolicy holding the true parameters of the predicted drivers of these episodes."""
     log = simulate(sim_config, protocol.seed, episodes, steps=1)
     e, v = np.nonzero(predicted_mask(log.drivers))
     return SimulatorPolicy({n: getattr(log.drivers, n)[e, v] for n in DRIVER_PARAMETERS})

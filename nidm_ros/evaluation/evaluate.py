@@ -1,6 +1,7 @@
 """
-The evaluation, from the shipped checkpoints: every model, several seeds, every scenario, the
-paper's closed-loop protocol (with the reacting merger and with the authors' replayed one) and
+The evaluation, from the shipped checkpoints: every model, several seeds, every scenario.
+
+The paper's closed-loop protocol (with the reacting merger and with the authors' replayed one) and
 the service protocol (what the predictor node gives a planner), pooled with 95 % intervals.
 
 A run is a set of jobs (protocol, scenario, seed, model), spread over worker processes; each job
@@ -13,24 +14,24 @@ figures and docs/results.md (`nidm_ros.evaluation.report`).
 
 from __future__ import annotations
 
+from concurrent.futures import as_completed, ProcessPoolExecutor
 import dataclasses
-import os
-import platform
-import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
+import os
 from pathlib import Path
+import platform
+import time
 from typing import Any, Callable
 
 import numpy as np
 
+from nidm_ros.configuration import ConfigError, Validated
 from nidm_ros.evaluation import summary
 from nidm_ros.evaluation.closed_loop import ProtocolConfig, run_closed_loop, select_episodes, simulator_policy_for
 from nidm_ros.evaluation.intervals import BootstrapConfig
-from nidm_ros.evaluation.scenarios import SCENARIOS, scenario_config
-from nidm_ros.evaluation.service_protocol import ServiceProtocolConfig, run_service_protocol
-from nidm_ros.configuration import ConfigError, Validated
+from nidm_ros.evaluation.scenarios import scenario_config, SCENARIOS
+from nidm_ros.evaluation.service_protocol import run_service_protocol, ServiceProtocolConfig
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.worlds import check_world
 
@@ -41,11 +42,11 @@ DEFAULT_SEEDS = (7, 11, 23, 31, 43)
 """Fresh evaluation seeds; the training data used 2021."""
 TRAINING_SEED = 2021
 PROTOCOLS = {
-    'closed_loop': 'the paper\'s closed loop, the merger reacting (ours)',
-    'replay': 'the paper\'s closed loop, the merger replaying its true accelerations (the authors\')',
+    'closed_loop': "the paper's closed loop, the merger reacting (ours)",
+    'replay': "the paper's closed loop, the merger replaying its true accelerations (the authors')",
     'service': 'the service: ScenePredictor fed scene by scene, mid-range merger, constant-speed lead',
     'service_true_merge': 'the service with the merger merging when it truly did (an oracle)',
-    'service_true_merger': 'the service with the merger\'s true driver and merge time (oracles)',
+    'service_true_merger': "the service with the merger's true driver and merge time (oracles)",
 }
 """The protocols by name; the last two are ablations that say what the service's assumptions cost."""
 SERVICE_ABLATIONS = ('service_true_merge', 'service_true_merger')
@@ -114,7 +115,7 @@ class Job:
 
     @property
     def group(self) -> str:
-        """The protocol and scenario, the unit the report tabulates."""
+        """Return the protocol and scenario, the unit the report tabulates."""
         return f'{self.protocol}/{self.scenario}'
 
 
@@ -138,7 +139,7 @@ _MODELS: dict[str, Any] = {}
 
 
 def load_model(config: EvaluationConfig, name: str):
-    """The (policy, checkpoint info) of <checkpoints>/<name>.pt, loaded once per process."""
+    """Return the (policy, checkpoint info) of <checkpoints>/<name>.pt, loaded once per process."""
     from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
     path = Path(config.checkpoints) / f'{name}.pt'
     if str(path) not in _MODELS:
@@ -149,7 +150,7 @@ def load_model(config: EvaluationConfig, name: str):
 
 
 def world_of(config: EvaluationConfig, scenario: str) -> SimConfig:
-    """The world of a scenario: the first model's training world with the scenario's and the run's overrides."""
+    """Return the world of a scenario: the first model's training world with the scenario's and the run's overrides."""
     return scenario_config(scenario, base=load_model(config, config.models[0])[1].sim_config,
                            overrides=config.overrides)
 
@@ -176,7 +177,8 @@ def run_job(config: EvaluationConfig, job: Job) -> tuple[Job, summary.DriverTota
         totals = summary.closed_loop_totals(runner(policy, scaler, world, protocol, episodes))
     else:
         service = ServiceProtocolConfig(
-            world=config.world, seed=job.seed, episodes=config.service_episodes, stride=config.service_stride, samples=config.samples,
+            world=config.world, seed=job.seed, episodes=config.service_episodes, stride=config.service_stride,
+            samples=config.samples,
             merge_decision='truth' if job.protocol in SERVICE_ABLATIONS else 'predicted',
             merger='truth' if job.protocol == 'service_true_merger' else 'mid_range')
         policy, info = load_model(config, job.model)
@@ -259,7 +261,7 @@ def pool_results(config: EvaluationConfig, done: dict[Job, tuple[summary.DriverT
         groups.setdefault(group, {'models': {}, 'pooled_totals': {}})
         groups[group]['models'][model] = entry
         groups[group]['pooled_totals'][model] = pooled
-    for group, content in groups.items():
+    for content in groups.values():
         totals = content.pop('pooled_totals')
         if 'nidm' in totals:
             content['comparisons'] = {f'nidm_vs_{other}': summary.compare(totals['nidm'], totals[other], bootstrap)
@@ -320,7 +322,7 @@ def latent_probe(policy: Any, dataset: Any, count: int = LATENT_WINDOWS, seed: i
 
 
 def scenario_rollouts(config: EvaluationConfig, samples: int = 100):
-    """The paper's Fig. 4 case: the most aggressive driver of the first seed who yields, with many NIDM samples."""
+    """Find the paper's Fig. 4 case: the most aggressive driver of the first seed who yields, with many NIDM samples."""
     policy, info = load_model(config, 'nidm')
     world = world_of(config, 'default')
     protocol = ProtocolConfig(seed=config.seeds[0], trajectories=config.trajectories, samples=1)
@@ -338,10 +340,10 @@ def scenario_rollouts(config: EvaluationConfig, samples: int = 100):
 
 def write_results(results: dict[str, Any], config: EvaluationConfig, out: Path, command: str,
                   figures: Path | None = None) -> list[Path]:
-    """The latent probe and every figure, then the report and results.json; returns what it wrote."""
+    """Write the latent probe and every figure, then the report and results.json; return what it wrote."""
     import json
 
-    from nidm_ros.data.dataset import DatasetConfig, build_dataset
+    from nidm_ros.data.dataset import build_dataset, DatasetConfig
     from nidm_ros.evaluation import metrics, report, report_figures
     folder = figures or out.parent / 'figures'
     paths = {**report_figures.rwse_figures(results, folder), **report_figures.calibration_figures(results, folder)}

@@ -1,6 +1,8 @@
 """
-The report's figures (docs/figures/), drawn from the numbers `evaluate` computed (the results dict)
-and, for the latent and scenario figures, from what `evaluate.write_results` computes beside them.
+The report's figures (docs/figures/), drawn from the numbers `evaluate` computed.
+
+They come from the results dict and, for the latent and scenario figures, from what
+`evaluate.write_results` computes beside them.
 The text that shows them is `nidm_ros.evaluation.report`.
 """
 
@@ -10,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from nidm_ros.evaluation.report import COLORS, HEADLINE, NAMES, SERVICE, UNITS, models_of, pooled
+from nidm_ros.evaluation.report import COLORS, HEADLINE, models_of, NAMES, pooled, SERVICE, UNITS
 
 
 def _plt():
@@ -63,7 +65,7 @@ def calibration_figures(results: dict, folder: Path, prefix: str = '') -> dict[s
 
 
 def latent_figure(results: dict, probes: dict, folder: Path) -> dict[str, Path]:
-    """The prior latent means of validation windows coloured by ψ, per model with a latent."""
+    """Plot the prior latent means of validation windows coloured by ψ, per model with a latent."""
     if not probes:
         return {}
     plt = _plt()
@@ -82,7 +84,7 @@ def latent_figure(results: dict, probes: dict, folder: Path) -> dict[str, Path]:
 
 
 def scenario_figure(rollouts, index: int, episode: int, folder: Path) -> Path:
-    """The paper's Fig. 4: one driver's sampled accelerations, attention and IDM parameters against the truth."""
+    """Plot the paper's Fig. 4: one driver's sampled accelerations, attention and IDM parameters against the truth."""
     from nidm_ros.sim.config import IDM_PARAMETERS
     plt = _plt()
     samples = rollouts.accel.shape[1]
@@ -95,7 +97,8 @@ def scenario_figure(rollouts, index: int, episode: int, folder: Path) -> Path:
     ax.plot(t, rollouts.true_accel[index], color='#d62728', lw=2, label='true')
     ax.plot(t, rollouts.accel[index].mean(axis=0), color='k', lw=1.2, ls='--', label=f'mean of {samples} samples')
     ax.set(xlabel='time after the 3 s history [s]', ylabel='acceleration [m/s²]',
-           title=f'episode {episode}, driver {int(rollouts.vehicle[index]) + 1}, ψ = {rollouts.aggressiveness[index]:.2f}')
+           title=f'episode {episode}, driver {int(rollouts.vehicle[index]) + 1}, '
+                 f'ψ = {rollouts.aggressiveness[index]:.2f}')
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     ax = fig.add_subplot(grid[0, 3:])

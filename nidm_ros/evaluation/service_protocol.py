@@ -23,15 +23,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
+import torch
 
 from nidm_ros.prediction.scene import Scene, VehicleObservation
-from nidm_ros.prediction.service import METHOD_MODEL, PredictorConfig, ScenePredictor, predict_prepared
+from nidm_ros.prediction.service import METHOD_MODEL, predict_prepared, PredictorConfig, ScenePredictor
 from nidm_ros.sim.config import ConfigError, IDM_PARAMETERS, SimConfig
 from nidm_ros.sim.episodes import EpisodeLog
+from nidm_ros.sim.world import footprints_overlap, MERGED
 from nidm_ros.worlds import simulate
-from nidm_ros.sim.world import MERGED, footprints_overlap
 
 LEAD_MODES = ('constant_speed', 'truth')
 MERGER_MODES = ('mid_range', 'truth')
@@ -78,7 +78,7 @@ class ServiceProtocolConfig:
 
     @property
     def prediction_steps(self) -> range:
-        """The steps at which the service predicts."""
+        """Return the steps at which the service predicts."""
         return range(self.first_prediction, self.last_prediction + 1, self.stride)
 
 
@@ -186,8 +186,9 @@ def run_service_protocol(policy, scaler, model_config: SimConfig, history_steps:
     pairs = np.stack([out['episode'], out['vehicle']], axis=1)
     _, driver = np.unique(pairs, axis=0, return_inverse=True)
     thetas = out['theta']
-    true_parameters = np.stack([getattr(truth.drivers, name)[np.searchsorted(truth.episode_index, out['episode']),
-                                                            out['vehicle']] for name in IDM_PARAMETERS], axis=1)
+    true_parameters = np.stack(
+        [getattr(truth.drivers, name)[np.searchsorted(truth.episode_index, out['episode']), out['vehicle']]
+         for name in IDM_PARAMETERS], axis=1)
     return ServiceRollouts(
         position=np.stack(out['position']), speed=np.stack(out['speed']),
         true_position=np.stack(out['true_position']), true_speed=np.stack(out['true_speed']),

@@ -22,8 +22,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nidm_ros.evaluation import calibration, metrics
-from nidm_ros.evaluation.intervals import (BootstrapConfig, Interval, bootstrap, clopper_pearson, compare_proportions,
-                                           paired_bootstrap, ratio, resample_weights)
+from nidm_ros.evaluation.intervals import (
+    bootstrap,
+    BootstrapConfig,
+    clopper_pearson,
+    compare_proportions,
+    Interval,
+    paired_bootstrap,
+    ratio,
+    resample_weights,
+)
 from nidm_ros.sim.config import IDM_PARAMETERS
 
 Statistic = Callable[..., NDArray[np.float64]]
@@ -69,18 +77,18 @@ class DriverTotals:
 
 
 def _rates(counts: NDArray, trials: NDArray) -> tuple[Statistic, list[NDArray[np.float64]]]:
-    """A rate Σ counts / Σ trials over drivers: per-driver (m,) counts and trials."""
+    """Return a rate Σ counts / Σ trials over drivers: per-driver (m,) counts and trials."""
     return ratio, [np.asarray(counts, np.float64), np.asarray(trials, np.float64)]
 
 
 def horizons_within(steps: int, dt: float) -> tuple[float, ...]:
-    """The report's horizons (1, 3, 5, 10 s) that a horizon of `steps` steps reaches."""
+    """Return the report's horizons (1, 3, 5, 10 s) that a horizon of `steps` steps reaches."""
     return tuple(h for h in calibration.HORIZONS_S if h <= steps * dt + 1e-9)
 
 
 def _sample_quality_totals(name: str, predicted: NDArray, true: NDArray, dt: float, groups: NDArray | None,
                            drivers: int) -> Totals:
-    """The sample-quality summaries of one quantity, summed per driver (per group of rows)."""
+    """Return the sample-quality summaries of one quantity, summed per driver (per group of rows)."""
     quality = calibration.sample_quality(predicted, true, dt, horizons_within(predicted.shape[2], dt))
     out = {}
     for key, (statistic, per_row) in calibration.sample_quality_statistics(quality).items():
@@ -116,12 +124,12 @@ def _coverage(histogram: NDArray[np.float64], level: float) -> NDArray[np.float6
 
 
 def closed_loop_totals(rollouts) -> DriverTotals:
-    """The per-driver numbers of a closed-loop run (`closed_loop.Rollouts`)."""
+    """Return the per-driver numbers of a closed-loop run (`closed_loop.Rollouts`)."""
     r = rollouts
     m, n, _ = r.position.shape
-    totals: Totals = {'rwse_position': (metrics.rwse_of_totals, list(metrics.rwse_statistics(r.position,
-                                                                                              r.true_position))),
-                      'rwse_speed': (metrics.rwse_of_totals, list(metrics.rwse_statistics(r.speed, r.true_speed)))}
+    totals: Totals = {
+        'rwse_position': (metrics.rwse_of_totals, list(metrics.rwse_statistics(r.position, r.true_position))),
+        'rwse_speed': (metrics.rwse_of_totals, list(metrics.rwse_statistics(r.speed, r.true_speed)))}
     for name, values, true in (('position', r.position, r.true_position), ('speed', r.speed, r.true_speed)):
         totals.update(_sample_quality_totals(name, values, true, r.dt, None, m))
     trials = np.full(m, n)
@@ -148,7 +156,11 @@ def closed_loop_totals(rollouts) -> DriverTotals:
 
 
 def service_totals(rollouts, subset: NDArray[np.bool_] | None = None) -> DriverTotals:
-    """The per-driver numbers of a service-protocol run (`service_protocol.ServiceRollouts`), optionally of a subset of its predictions."""
+    """
+    Return the per-driver numbers of a service-protocol run (`service_protocol.ServiceRollouts`).
+
+    Optionally of a subset of its predictions.
+    """
     r = rollouts
     keep = np.ones(len(r.driver), bool) if subset is None else np.asarray(subset, bool)
     groups, m = r.driver[keep], r.drivers
@@ -238,8 +250,9 @@ def calibration_block(totals: DriverTotals, summarized: dict[str, Any], quantity
 def kl_interval(true: NDArray, predicted: NDArray, config: BootstrapConfig,
                 weights: NDArray[np.float64]) -> dict[str, Any]:
     """
-    KL(true ‖ predicted) of pooled values, bins spanning both, with a basic driver-bootstrap
-    interval; the basic interval corrects the plug-in KL's upward bias and can cross 0, where it
+    Return KL(true ‖ predicted) of pooled values, bins spanning both, with a driver-bootstrap interval.
+
+    The interval is a basic one: the basic interval corrects the plug-in KL's upward bias and can cross 0, where it
     is cut (a divergence is never negative).
     """
     counts = metrics.histogram_statistics(true, predicted)
@@ -251,8 +264,10 @@ def kl_interval(true: NDArray, predicted: NDArray, config: BootstrapConfig,
 def compare(a: DriverTotals, b: DriverTotals, config: BootstrapConfig,
             names: Sequence[str] = ('rwse_position', 'position_outside_share', 'position_crps')) -> dict[str, Any]:
     """
-    Model a against model b on the same drivers: paired bootstrap differences (a − b) of the named
-    totals, and Fisher's exact test of the collision proportions.
+    Compare model a against model b on the same drivers.
+
+    Paired bootstrap differences (a − b) of the named totals, and Fisher's exact test of the
+    collision proportions.
     """
     weights = resample_weights(a.drivers, config, a.strata)
     out: dict[str, Any] = {}
@@ -266,7 +281,11 @@ def compare(a: DriverTotals, b: DriverTotals, config: BootstrapConfig,
 
 
 def per_seed_numbers(totals: DriverTotals) -> dict[str, Any]:
-    """The headline numbers of one seed alone (no interval): collisions, RWSE and outside share at the horizons."""
+    """
+    Return the headline numbers of one seed alone (no interval).
+
+    Collisions, RWSE and outside share at the horizons.
+    """
     def estimate(name):
         statistic, per_driver = totals.totals[name]
         return np.asarray(statistic(*[p.sum(axis=0) for p in per_driver]))
@@ -282,7 +301,7 @@ __all__ = ['DriverTotals', 'closed_loop_totals', 'compare', 'interval_of', 'per_
 
 
 def interval_of(summary: dict[str, Any], name: str, index: int | None = None) -> Interval:
-    """A summarized statistic (as `summarize` wrote it) back as an Interval, optionally one element."""
+    """Return a summarized statistic (as `summarize` wrote it) back as an Interval, optionally one element."""
     entry = summary[name]
     pick = (lambda v: np.asarray(v)[index]) if index is not None else np.asarray
     return Interval(pick(entry['estimate']), pick(entry['low']), pick(entry['high']), entry['level'])

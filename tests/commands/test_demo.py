@@ -1,10 +1,10 @@
 """`nidm demo`, the README's main job: the pipeline over DDS on the shipped NIDM, then the analysis."""
 
 import os
+from pathlib import Path
 import random
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 

@@ -4,9 +4,14 @@ import numpy as np
 import pytest
 import torch
 
-from nidm_ros.data.dataset import DatasetConfig, build_dataset
-from nidm_ros.evaluation.closed_loop import (ProtocolConfig, predicted_mask, run_closed_loop, select_episodes,
-                                             simulator_policy_for)
+from nidm_ros.data.dataset import build_dataset, DatasetConfig
+from nidm_ros.evaluation.closed_loop import (
+    predicted_mask,
+    ProtocolConfig,
+    run_closed_loop,
+    select_episodes,
+    simulator_policy_for,
+)
 from nidm_ros.learning.policy import Action, DriverPolicy
 from nidm_ros.sim import SimConfig, simulate
 
@@ -35,7 +40,7 @@ def test_simulator_as_a_model_reproduces_the_ground_truth_exactly(scaler):
     assert np.array_equal(rollouts.speed, np.broadcast_to(rollouts.true_speed[:, None], rollouts.speed.shape))
     assert not rollouts.collision.any() and not rollouts.collision_authors.any()
     assert np.array_equal(rollouts.attention > 0.5, np.broadcast_to(rollouts.true_attention[:, None],
-                                                                     rollouts.attention.shape))
+                                                                    rollouts.attention.shape))
 
 
 class ConstantPolicy(DriverPolicy):

@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from nidm_ros.evaluation import report
 from nidm_ros.configuration import ConfigError
-from nidm_ros.evaluation.evaluate import ANCHOR, EvaluationConfig, evaluate, plan_jobs, write_results
+from nidm_ros.evaluation import report
+from nidm_ros.evaluation.evaluate import ANCHOR, evaluate, EvaluationConfig, plan_jobs, write_results
 
-TINY = dict(models=('nidm', 'cvae'), seeds=(7, 11), scenarios=('default',), trajectories=20, samples=4,
-            service_episodes=4, service_stride=30, resamples=200, workers=1)
+TINY = {'models': ('nidm', 'cvae'), 'seeds': (7, 11), 'scenarios': ('default',), 'trajectories': 20, 'samples': 4,
+        'service_episodes': 4, 'service_stride': 30, 'resamples': 200, 'workers': 1}
 
 
 def test_the_training_seed_and_unknown_names_are_refused():
