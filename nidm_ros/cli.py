@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from nidm_ros.errors import InputError
 
@@ -42,7 +42,7 @@ class CommandError(InputError):
     """A command cannot run with the given input; the message says why."""
 
 
-def build_parser(load: Callable[[str], object] = importlib.import_module,
+def build_parser(load: Callable[[str], Any] = importlib.import_module,
                  only: str | None = None) -> argparse.ArgumentParser:
     """Build the parser; subcommand modules are imported only for `only` (or all, for --help)."""
     parser = argparse.ArgumentParser(prog='nidm', description=__doc__,

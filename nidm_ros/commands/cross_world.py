@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 from nidm_ros.nodes.params import field_docs
 from nidm_ros.sumo.cross_world import CrossWorldConfig, LEARNED_MODELS
@@ -33,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(CrossWorldConfig):
         default = f.default
         shown = ' '.join(map(str, default)) if isinstance(default, tuple) else default
-        kwargs = {'default': default, 'dest': f.name, 'help': f'{docs.get(f.name, "")} (default: {shown})'}
+        kwargs: dict[str, Any] = {'default': default, 'dest': f.name,
+                                  'help': f'{docs.get(f.name, "")} (default: {shown})'}
         flag = '--' + f.name.replace('_', '-')
         if isinstance(default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
@@ -49,7 +51,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> CrossWorldConfig:
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(CrossWorldConfig)}
-    return CrossWorldConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return CrossWorldConfig(**fields)
 
 
 def command_line(config: CrossWorldConfig, out: Path) -> str:

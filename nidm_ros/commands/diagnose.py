@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError('--windows and --samples must be >= 1')
     torch.set_num_threads(1)
     data = WindowData(Dataset.load(args.dataset))
-    results = {}
+    results: dict[str, Any] = {}
     for path in args.checkpoints:
         windows = diagnosis_windows(data, path, args.split, args.windows, args.seed)
         if not results:

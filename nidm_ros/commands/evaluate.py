@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 from nidm_ros.evaluation.evaluate import EvaluationConfig, MODEL_ORDER, PROTOCOLS
 from nidm_ros.evaluation.scenarios import SCENARIOS
@@ -41,8 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default = getattr(defaults, f.name)
         flag = '--' + FLAGS.get(f.name, f.name).replace('_', '-')
         shown = ' '.join(map(str, default)) if isinstance(default, tuple) else default
-        kwargs = {'default': default, 'help': f'{docs.get(f.name, "")} (default: {shown or "none"})',
-                  'dest': f.name, 'choices': CHOICES.get(f.name)}
+        kwargs: dict[str, Any] = {'default': default, 'help': f'{docs.get(f.name, "")} (default: {shown or "none"})',
+                                  'dest': f.name, 'choices': CHOICES.get(f.name)}
         flags = [flag] + ([ALIASES[f.name]] if f.name in ALIASES else [])
         if f.name in FLAGS:  # repeatable: --set a=1 --set b=2
             parser.add_argument(*flags, action='append', metavar='KEY=VALUE', **{**kwargs, 'default': []})
@@ -58,7 +59,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> EvaluationConfig:
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(EvaluationConfig)}
-    return EvaluationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return EvaluationConfig(**fields)
 
 
 def command_line(config: EvaluationConfig, out: Path) -> str:

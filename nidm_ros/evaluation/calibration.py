@@ -39,7 +39,7 @@ RELIABILITY_LEVELS = tuple(round(0.1 * k, 1) for k in range(1, 10))
 """Nominal levels of the reliability curve: 10 %, 20 %, ..., 90 %."""
 
 
-def horizon_indices(seconds: Sequence[float], dt: float, steps: int) -> NDArray[np.int64]:
+def horizon_indices(seconds: Sequence[float] | NDArray[np.float64], dt: float, steps: int) -> NDArray[np.int64]:
     """
     Return the indices of the horizon steps that end at the given times.
 
@@ -180,8 +180,8 @@ def reliability(histogram: ArrayLike, levels: Sequence[float] = RELIABILITY_LEVE
     counts = np.asarray(histogram, np.float64)
     bins = counts.shape[-1]
     edges = np.arange(bins + 1) / bins
-    levels = np.asarray(levels, np.float64)
-    low, high = (1 - levels) / 2, (1 + levels) / 2  # (L,)
+    nominal = np.asarray(levels, np.float64)
+    low, high = (1 - nominal) / 2, (1 + nominal) / 2  # (L,)
     overlap = np.clip(np.minimum(edges[1:, None], high) - np.maximum(edges[:-1, None], low), 0, None)  # (n+1, L)
     return (counts @ overlap) * bins / counts.sum(axis=-1, keepdims=True)
 

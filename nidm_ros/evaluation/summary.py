@@ -110,7 +110,7 @@ def _theta_totals(theta: NDArray | None, true: NDArray, groups: NDArray | None, 
     """Coverage of each true θ_IDM by its samples' central 90 % (calibrated: 90 %, `calibration.reliability`)."""
     if theta is None:
         return {}
-    out = {}
+    out: Totals = {}
     for i, name in enumerate(IDM_PARAMETERS):
         ranks = calibration.pit_ranks(theta[:, :, i:i + 1], true[:, i:i + 1])  # (m, 1)
         one_hot = _group(calibration.rank_one_hot(ranks, theta.shape[1]), groups, drivers)  # (m, 1, n + 1)
