@@ -1,7 +1,8 @@
 """
 nidm: the command line of nidm_ros.
 
-Examples:
+Examples
+--------
   nidm simulate --episodes 3 --seed 7                 # print a summary of three episodes
   nidm simulate --episodes 500 --out runs/episodes.npz
   nidm dataset --out data/dataset.npz                  # the default 500-episode training set
@@ -10,6 +11,7 @@ Examples:
   nidm evaluate                                        # the paper's protocol, writes docs/results.md
   nidm cross-world                                     # the models in SUMO, writes docs/results_sumo.md
   nidm demo                                            # the whole ROS 2 pipeline on the shipped model
+
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from nidm_ros.errors import InputError
 
@@ -40,7 +42,7 @@ class CommandError(InputError):
     """A command cannot run with the given input; the message says why."""
 
 
-def build_parser(load: Callable[[str], object] = importlib.import_module,
+def build_parser(load: Callable[[str], Any] = importlib.import_module,
                  only: str | None = None) -> argparse.ArgumentParser:
     """Build the parser; subcommand modules are imported only for `only` (or all, for --help)."""
     parser = argparse.ArgumentParser(prog='nidm', description=__doc__,

@@ -7,10 +7,12 @@ idm_filter, with SUMO's own drivers as the anchor, and sets the built-in world's
 them (from docs/results.json when it holds the same seeds and sizes, else run here). The flags
 are the fields of nidm_ros.sumo.cross_world.CrossWorldConfig.
 
-Examples:
+Examples
+--------
   nidm cross-world                                     # the default run: one seed (about 20 min on 2 cores)
   nidm cross-world --seeds 7 11 23 31 43               # the five seeds of nidm evaluate (five times as long)
   nidm cross-world --models nidm cvae --trajectories 20 --samples 2 --out runs/sumo/results_sumo.md
+
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 from nidm_ros.nodes.params import field_docs
 from nidm_ros.sumo.cross_world import CrossWorldConfig, LEARNED_MODELS
@@ -31,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for f in dataclasses.fields(CrossWorldConfig):
         default = f.default
         shown = ' '.join(map(str, default)) if isinstance(default, tuple) else default
-        kwargs = dict(default=default, dest=f.name, help=f'{docs.get(f.name, "")} (default: {shown})')
+        kwargs: dict[str, Any] = {'default': default, 'dest': f.name,
+                                  'help': f'{docs.get(f.name, "")} (default: {shown})'}
         flag = '--' + f.name.replace('_', '-')
         if isinstance(default, bool):
             parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kwargs)
@@ -47,11 +51,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> CrossWorldConfig:
     values = {f.name: getattr(args, f.name) for f in dataclasses.fields(CrossWorldConfig)}
-    return CrossWorldConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+    fields: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return CrossWorldConfig(**fields)
 
 
 def command_line(config: CrossWorldConfig, out: Path) -> str:
-    """The `nidm cross-world` line that reproduces a run (only the flags that differ from the defaults)."""
+    """Return the `nidm cross-world` line that reproduces a run (only the flags that differ from the defaults)."""
     parts = ['nidm cross-world']
     for f in dataclasses.fields(CrossWorldConfig):
         value = getattr(config, f.name)

@@ -28,7 +28,7 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nidm_ros.evaluation.intervals import BootstrapConfig, Statistic, bootstrap, pool_seeds, ratio, resample_weights
+from nidm_ros.evaluation.intervals import bootstrap, BootstrapConfig, pool_seeds, ratio, resample_weights, Statistic
 from nidm_ros.evaluation.metrics import inside_interval
 
 MISS_THRESHOLD = 2.0
@@ -39,9 +39,9 @@ RELIABILITY_LEVELS = tuple(round(0.1 * k, 1) for k in range(1, 10))
 """Nominal levels of the reliability curve: 10 %, 20 %, ..., 90 %."""
 
 
-def horizon_indices(seconds: Sequence[float], dt: float, steps: int) -> NDArray[np.int64]:
+def horizon_indices(seconds: Sequence[float] | NDArray[np.float64], dt: float, steps: int) -> NDArray[np.int64]:
     """
-    Indices of the horizon steps that end at the given times.
+    Return the indices of the horizon steps that end at the given times.
 
     :param seconds: times after the start of the prediction [s], multiples of dt.
     :param dt: the step Δt [s].
@@ -180,8 +180,8 @@ def reliability(histogram: ArrayLike, levels: Sequence[float] = RELIABILITY_LEVE
     counts = np.asarray(histogram, np.float64)
     bins = counts.shape[-1]
     edges = np.arange(bins + 1) / bins
-    levels = np.asarray(levels, np.float64)
-    low, high = (1 - levels) / 2, (1 + levels) / 2  # (L,)
+    nominal = np.asarray(levels, np.float64)
+    low, high = (1 - nominal) / 2, (1 + nominal) / 2  # (L,)
     overlap = np.clip(np.minimum(edges[1:, None], high) - np.maximum(edges[:-1, None], low), 0, None)  # (n+1, L)
     return (counts @ overlap) * bins / counts.sum(axis=-1, keepdims=True)
 
@@ -340,7 +340,7 @@ def _check_shapes(predicted: NDArray, true: NDArray) -> None:
 
 
 def _at_steps(predicted: ArrayLike, true: ArrayLike, steps: ArrayLike | None) -> tuple[NDArray, NDArray]:
-    """The samples (m, n, S) and the truth (m, S) at the chosen steps."""
+    """Return the samples (m, n, S) and the truth (m, S) at the chosen steps."""
     predicted, true = np.asarray(predicted, np.float64), np.asarray(true, np.float64)
     _check_shapes(predicted, true)
     steps = _steps(steps, predicted.shape[2])
