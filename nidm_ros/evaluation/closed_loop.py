@@ -16,6 +16,7 @@ model sees B·K rows, B being the number of predicted drivers.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -198,7 +199,7 @@ def run_closed_loop(policy: DriverPolicy, scaler: Scaler | None, sim_config: Sim
                           generator=torch.Generator().manual_seed(generator_seed),
                           progress=f'closed loop {policy.model_name}' if progress else None, history_channels=channels)
 
-    def per_driver(a: NDArray | None) -> NDArray | None:
+    def per_driver(a: Any) -> Any:  # (E·K, ...) -> (drivers, K, ...); None stays None
         return None if a is None else a.reshape((n_drivers, k) + a.shape[1:])
 
     world_driven = np.repeat(truth.drivers.exists & ~mask, k, axis=0)  # (E·K, V) the lead and the merger

@@ -321,7 +321,7 @@ def latent_probe(policy: Any, dataset: Any, count: int = LATENT_WINDOWS, seed: i
     return mean.double().numpy(), dataset.track_info['aggressiveness'][chosen[:, 0]]
 
 
-def scenario_rollouts(config: EvaluationConfig, samples: int = 100):
+def scenario_rollouts(config: EvaluationConfig, samples: int = 100) -> tuple[Any, int, int] | None:
     """Find the paper's Fig. 4 case: the most aggressive driver of the first seed who yields, with many NIDM samples."""
     policy, info = load_model(config, 'nidm')
     world = world_of(config, 'default')

@@ -205,8 +205,8 @@ def _collisions(forecast, prepared, world: SimConfig) -> dict[int, NDArray[np.bo
     position = np.stack([v.position for v in forecast.vehicles], axis=-1)  # (K, H, V)
     lateral = np.stack([v.lateral for v in forecast.vehicles], axis=-1)
     length = np.array([v.length for v in prepared.vehicles])
-    hit = footprints_overlap(position, lateral, np.broadcast_to(length, position.shape),
-                             np.ones(position.shape, bool), world.vehicles.width).any(axis=1)  # (K, V)
+    hit = np.asarray(footprints_overlap(position, lateral, np.broadcast_to(length, position.shape),
+                                        np.ones(position.shape, bool), world.vehicles.width).any(axis=1))  # (K, V)
     return {v.vehicle_id: hit[:, i] for i, v in enumerate(forecast.vehicles)}
 
 
@@ -219,9 +219,9 @@ def _apply_oracles(prepared, truth: EpisodeLog, e: int, t: int, horizon: int, pr
         for i in np.nonzero(prepared.lead)[0]:
             prepared.scripts.accel[0, :, i] = truth.accel[e, t:t + horizon, ids[i]]
     if protocol.merge_decision == 'truth':
-        for i, vehicle_id in enumerate(ids):
+        for j, vehicle_id in enumerate(ids):
             if truth.drivers.starts_on_ramp[e, vehicle_id]:
-                prepared.scripts.merge[0, :, i] = truth.merge_decision[e, t:t + horizon, vehicle_id]
+                prepared.scripts.merge[0, :, j] = truth.merge_decision[e, t:t + horizon, vehicle_id]
     if protocol.merger == 'truth' and prepared.drivers is not None:
         import dataclasses
         on_ramp = np.nonzero(prepared.drivers.starts_on_ramp[0])[0]

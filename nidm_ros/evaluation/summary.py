@@ -189,7 +189,7 @@ def pool(parts: Sequence[DriverTotals]) -> DriverTotals:
     totals = {name: (statistic, [np.concatenate([p.totals[name][1][i] for p in parts])
                                  for i in range(len(per_driver))])
               for name, (statistic, per_driver) in first.totals.items()}
-    kl = {q: tuple(np.concatenate([p.kl[q][i] for p in parts]) for i in (0, 1)) for q in first.kl}
+    kl: dict[str, Any] = {q: tuple(np.concatenate([p.kl[q][i] for p in parts]) for i in (0, 1)) for q in first.kl}
 
     def cat(name):
         values = [getattr(p, name) for p in parts]
@@ -197,7 +197,8 @@ def pool(parts: Sequence[DriverTotals]) -> DriverTotals:
 
     attention = None
     if first.attention is not None:
-        attention = (np.concatenate([p.attention[0] for p in parts]), np.concatenate([p.attention[1] for p in parts]))
+        attention = (np.concatenate([p.attention[0] for p in parts]),  # type: ignore[index]  # every part has it
+                     np.concatenate([p.attention[1] for p in parts]))  # type: ignore[index]
     strata = np.concatenate([np.full(p.drivers, i) for i, p in enumerate(parts)])
     return DriverTotals(totals=totals, collisions=cat('collisions'), collisions_authors=cat('collisions_authors'),
                         failures=cat('failures'), trials=cat('trials'), kl=kl, theta_mean=cat('theta_mean'),
@@ -225,7 +226,9 @@ def summarize(totals: DriverTotals, config: BootstrapConfig) -> dict[str, Any]:
     for quantity in ('position', 'speed'):
         out[f'{quantity}_calibration'] = calibration_block(totals, out, quantity, config)
     if totals.theta_mean is not None:
-        out['rank_correlation'] = {name: metrics.rank_correlation(totals.theta_mean[:, i], totals.true_theta[:, i])
+        true_theta = totals.true_theta  # present wherever theta_mean is
+        assert true_theta is not None
+        out['rank_correlation'] = {name: metrics.rank_correlation(totals.theta_mean[:, i], true_theta[:, i])
                                    for i, name in enumerate(IDM_PARAMETERS)}
     if totals.attention is not None:
         out['attention_auc'] = metrics.roc_auc(*totals.attention)
