@@ -18,8 +18,8 @@ step (`stochastic = False` makes them return the mean or the most likely mode in
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -29,10 +29,21 @@ from torch import nn
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import N_FEATURES
 from nidm_ros.learning.batches import Batch
-from nidm_ros.learning.nidm import LOG_STD_RANGE, Gaussian, HistoryEncoder, LatentRolloutPolicy, StepNetwork
+from nidm_ros.learning.nidm import Gaussian, HistoryEncoder, LatentRolloutPolicy, LOG_STD_RANGE, StepNetwork
 from nidm_ros.learning.objective import LossContext
-from nidm_ros.learning.policy import (HEAD_GAUSSIAN, HEAD_LINEAR, HEAD_MIXTURE, Action, ActionHead, CompiledStep,
-                                      DriverPolicy, StepWeights, draws, empty_head, layer_arrays)
+from nidm_ros.learning.policy import (
+    Action,
+    ActionHead,
+    CompiledStep,
+    draws,
+    DriverPolicy,
+    empty_head,
+    HEAD_GAUSSIAN,
+    HEAD_LINEAR,
+    HEAD_MIXTURE,
+    layer_arrays,
+    StepWeights,
+)
 from nidm_ros.learning.scene import repeat_rows
 
 HALF_LOG_TWO_PI = 0.5 * math.log(2.0 * math.pi)
@@ -99,7 +110,7 @@ class CVAEConfig:
 # blocks
 
 def mlp(inputs: int, hidden: int, layers: int, outputs: int) -> nn.Sequential:
-    """inputs -> `layers` × (Linear, ReLU) of `hidden` units -> Linear(outputs)."""
+    """Map inputs -> `layers` × (Linear, ReLU) of `hidden` units -> Linear(outputs)."""
     modules: list[nn.Module] = []
     for i in range(layers):
         modules += [nn.Linear(inputs if i == 0 else hidden, hidden), nn.ReLU()]
@@ -176,7 +187,7 @@ class MLPPolicy(LikelihoodPolicy):
         return self.gaussian_action(self.net(features), state.generator), state
 
     def compiled(self, state: MLPState, horizon: int) -> CompiledStep | None:
-        """The two hidden layers as a step network (the first layer's bias as the context)."""
+        """Return the two hidden layers as a step network (the first layer's bias as the context)."""
         if self.config.hidden_layers != 2:
             return None
         first, second, out = self.net[0], self.net[2], self.net[4]
@@ -274,7 +285,7 @@ class LatentMLP(LikelihoodPolicy):
         return Action(accel=self.to_accel(value), attention=None), state
 
     def compiled(self, state: LatentMLPState, horizon: int) -> CompiledStep | None:
-        """The decoder as a step network: its first layer's latent part is the context."""
+        """Return the decoder as a step network: its first layer's latent part is the context."""
         if not self.stochastic:
             return None  # the most likely mode: left to `act`
         first, second, out = self.decoder[0], self.decoder[2], self.decoder[4]
@@ -338,6 +349,6 @@ class CVAE(LatentRolloutPolicy):
         return Action(accel=self.accel_mean + self.accel_std * standardized, attention=None), state
 
     def compiled(self, state: CVAEState, horizon: int) -> CompiledStep:
-        """The decoder and its linear head: `act` as data (tested equal)."""
+        """Return the decoder and its linear head: `act` as data (tested equal)."""
         head = empty_head(HEAD_LINEAR, accel_mean=float(self.accel_mean), accel_std=float(self.accel_std))
         return CompiledStep(self.decoder.export(state.decoder_context), head)

@@ -41,6 +41,8 @@ class WindowData:
 
     def __init__(self, dataset: Dataset, scaler: FeatureScaler | None = None):
         """
+        Hold the dataset's batches.
+
         :param dataset: the loaded dataset.
         :param scaler: the feature standardization (default: the dataset's own, fitted on its training split).
         """
@@ -100,6 +102,8 @@ class WindowData:
 
     def validation_split(self, holdout: float, seed: int = 2021) -> tuple[torch.Tensor, torch.Tensor]:
         """
+        Split the validation windows by episode.
+
         Split the validation windows by episode into a selection part (training's validation loss,
         the choice of epoch) and a calibration part held out from it (the choice of recipe, `diagnose`).
 

@@ -17,23 +17,23 @@ file that is known to be sound.
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 import hashlib
 import json
 import os
+from pathlib import Path
 import secrets
 import sys
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import torch
 
 from nidm_ros import __version__
 from nidm_ros.data.dataset import Scaler
-from nidm_ros.errors import InputError
 from nidm_ros.data.features import FEATURES, TRACK_CHANNELS
+from nidm_ros.errors import InputError
 from nidm_ros.learning.policy import DriverPolicy
-from nidm_ros.learning.registry import MODELS, build_policy, config_from_dict, config_to_dict, model_classes
+from nidm_ros.learning.registry import build_policy, config_from_dict, config_to_dict, model_classes, MODELS
 from nidm_ros.sim.config import ConfigError, SimConfig
 
 CHECKPOINT_FORMAT = 'nidm_ros.checkpoint/1'
@@ -68,12 +68,12 @@ class CheckpointInfo:
 
     @property
     def dt(self) -> float:
-        """Simulation step Δt [s]."""
+        """Return the simulation step Δt [s]."""
         return self.sim_config.road.dt
 
     @property
     def ramp_end(self) -> float:
-        """The ramp's end x [m]."""
+        """Return the ramp's end x [m]."""
         return self.sim_config.road.ramp_end
 
 
@@ -124,6 +124,8 @@ def save_checkpoint(path: str | Path, policy: DriverPolicy, *, model_name: str, 
 
 def content_digest(payload: dict[str, Any]) -> str:
     """
+    Return the SHA-256 of a checkpoint's content.
+
     The SHA-256 of a checkpoint's content: its plain data as canonical JSON, then every tensor of
     the state_dict by name with its dtype, shape and bytes (independent of torch's file layout).
 
@@ -187,7 +189,7 @@ def _load_payload(path: str | Path) -> Any:
 
 
 def _checked(path: str | Path, payload: Any, verify: bool) -> dict[str, Any]:
-    """The payload if it is a checkpoint of this format (and, with verify, its digest matches)."""
+    """Return the payload if it is a checkpoint of this format (and, with verify, its digest matches)."""
     path = Path(path)
     if not isinstance(payload, dict) or payload.get('format') != CHECKPOINT_FORMAT:
         found = payload.get('format') if isinstance(payload, dict) else type(payload).__name__

@@ -135,6 +135,8 @@ def diagnose(path: Path, data: WindowData, windows: torch.Tensor, samples: int, 
 
 def diagnosis_windows(data: WindowData, checkpoint: Path, split: str, count: int, seed: int) -> torch.Tensor:
     """
+    Return random windows of a validation split.
+
     `count` random windows (fixed seed) of a validation split: 'calibration' (the episodes the
     checkpoint's training held out of its validation loss), 'selection' (the rest) or 'validation' (all).
     """

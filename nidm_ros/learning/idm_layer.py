@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import torch
 
-from nidm_ros.sim.config import IDM_PARAMETERS, DriverConfig
+from nidm_ros.sim.config import DriverConfig, IDM_PARAMETERS
 from nidm_ros.sim.idm import ACCEL_EXPONENT, MIN_GAP_EPSILON
 
 ACCEL_CLIP = 6.0
@@ -97,4 +97,3 @@ def idm_acceleration(speed: torch.Tensor, gap: torch.Tensor, approach_rate: torc
     d_des = desired_gap(speed, approach_rate, time_headway, min_gap, max_accel, max_decel)
     interaction = (d_des / gap) ** 2  # 0 where the gap is inf
     return torch.clamp(max_accel * (free_road - interaction), -clip, clip)
-

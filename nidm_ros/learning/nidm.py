@@ -33,11 +33,30 @@ from torch import nn
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import CH, N_FEATURES
 from nidm_ros.learning.batches import Batch
-from nidm_ros.learning.idm_layer import ACCEL_CLIP, ParameterBounds, bounded_parameters, idm_acceleration, parameter_bounds
-from nidm_ros.learning.objective import (LossContext, gaussian_kl, parameter_spread, rollout, rollout_losses,
-                                         sample_score)
-from nidm_ros.learning.policy import (HEAD_IDM_ATTENTION, Action, CompiledStep, DriverPolicy, StepWeights,
-                                      empty_head, layer_arrays)
+from nidm_ros.learning.idm_layer import (
+    ACCEL_CLIP,
+    bounded_parameters,
+    idm_acceleration,
+    parameter_bounds,
+    ParameterBounds,
+)
+from nidm_ros.learning.objective import (
+    gaussian_kl,
+    LossContext,
+    parameter_spread,
+    rollout,
+    rollout_losses,
+    sample_score,
+)
+from nidm_ros.learning.policy import (
+    Action,
+    CompiledStep,
+    DriverPolicy,
+    empty_head,
+    HEAD_IDM_ATTENTION,
+    layer_arrays,
+    StepWeights,
+)
 from nidm_ros.learning.scene import repeat_rows
 
 LOG_STD_RANGE = (-7.0, 2.0)
@@ -151,6 +170,8 @@ class LatentEncoder(nn.Module):
     def forward(self, history: torch.Tensor,
                 future: torch.Tensor | None = None) -> tuple[torch.Tensor, Gaussian, Gaussian | None]:
         """
+        Encode a history and, if given, its future.
+
         :param history: (B, H, 13) standardized.
         :param future: (B, F, 13) standardized true future, or None.
         :return: h_x (B, history_hidden), the prior, and the posterior (None without a future).
@@ -164,6 +185,8 @@ class LatentEncoder(nn.Module):
 
 class StepNetwork(nn.Module):
     """
+    Hold a per-step MLP.
+
     A per-step MLP on (projection of Z, h_x, current features), with the (Z, h_x) part of its
     first layer computed once per rollout by `context`.
     """
@@ -183,7 +206,7 @@ class StepNetwork(nn.Module):
         return self.from_context(torch.cat([self.projection(latent), h_x], dim=-1))
 
     def export(self, context: torch.Tensor) -> StepWeights:
-        """The per-step layers as arrays for the compiled rollout, with this rollout's context (N, hidden)."""
+        """Return the per-step layers as arrays for the compiled rollout, with this rollout's context (N, hidden)."""
         w_features, w_hidden, b_hidden, w_out, b_out = layer_arrays(self.from_features, self.hidden, self.out)
         return StepWeights(np.ascontiguousarray(context.detach().float().numpy()), w_features, w_hidden, b_hidden,
                            w_out, b_out, float(self.activation.negative_slope))
@@ -233,7 +256,7 @@ class LatentRolloutPolicy(DriverPolicy):
 
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
         """
-        The closed-loop rollout loss that `context.rollout_loss` configures (see nidm_ros.learning.objective).
+        Return the closed-loop rollout loss that `context.rollout_loss` configures (see nidm_ros.learning.objective).
 
         Huber terms (huber_rollout): one rollout per window from the posterior; with
         prior_rollout_fraction p > 0 a random share p of the training windows is rolled out with
@@ -266,7 +289,7 @@ class LatentRolloutPolicy(DriverPolicy):
 
     def _huber_terms(self, batch: Batch, context: LossContext, h_x: torch.Tensor, prior: Gaussian,
                      posterior: Gaussian) -> dict[str, torch.Tensor]:
-        """The single-sample Huber losses L_a and L_x of one rollout per window (paper eqs. 8–9)."""
+        """Return the single-sample Huber losses L_a and L_x of one rollout per window (paper eqs. 8–9)."""
         if context.from_prior:
             latent = prior.sample(1)
         else:
@@ -350,7 +373,7 @@ class NIDM(LatentRolloutPolicy):
         return torch.tensor([abs(high - low) for low, high in self.config.parameter_bounds], dtype=torch.float32)
 
     def compiled(self, state: NIDMState, horizon: int) -> CompiledStep:
-        """The attention network and the IDM head: `act` as data (tested equal)."""
+        """Return the attention network and the IDM head: `act` as data (tested equal)."""
         head = empty_head(HEAD_IDM_ATTENTION, theta=np.ascontiguousarray(state.parameters.detach().double().numpy()),
                           accel_clip=float(self.config.accel_clip), mask_behind=bool(self.config.mask_merger_behind))
         return CompiledStep(self.attention.export(state.attention_context), head)

@@ -1,5 +1,7 @@
 """
-Training objectives: what a loss sees besides the batch, the closed-loop rollout loss of NIDM
+Training objectives.
+
+What a loss sees besides the batch, the closed-loop rollout loss of NIDM
 and the CVAE (paper eqs. 6–10), and the module that DistributedDataParallel wraps.
 
 The rollout loss (`RolloutLossConfig` says which terms) is, on standardized targets,
@@ -25,8 +27,8 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+import torch.nn.functional as F
 
 from nidm_ros.configuration import ConfigError, Validated
 from nidm_ros.data.dataset import Scaler
@@ -197,7 +199,7 @@ def rollout_losses(policy: DriverPolicy, result: Rollout, batch: Batch,
 
 def sample_score(result: Rollout, batch: Batch, context: LossContext, samples: int) -> torch.Tensor:
     """
-    The configured proper score of K rollouts per window against the data, on standardized targets.
+    Return the configured proper score of K rollouts per window against the data, on standardized targets.
 
     'crps': the fair CRPS of the displacement (by its std at each step) plus that of the speed
     change (by its std at each step), each averaged over windows and steps; 'energy': the energy

@@ -20,8 +20,8 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
+import torch
 from torch import nn
 
 HEAD_IDM_ATTENTION, HEAD_LINEAR, HEAD_GAUSSIAN, HEAD_MIXTURE = range(4)
@@ -41,6 +41,8 @@ class Action(NamedTuple):
 
 class StepWeights(NamedTuple):
     """
+    Hold a policy's per-step network as arrays.
+
     A policy's per-step network as arrays (float32, (in, out) layout, C order):
     out = act(act(context + features·w_features)·w_hidden + b_hidden)·w_out + b_out,
     act = LeakyReLU(slope) (slope 0: ReLU).
@@ -95,7 +97,7 @@ class CompiledStep(NamedTuple):
 
 
 def layer_arrays(*layers: nn.Linear) -> list[NDArray[np.float32]]:
-    """The weights (transposed: (in, out)) and biases of linear layers as float32 C arrays, in order."""
+    """Return the weights (transposed: (in, out)) and biases of linear layers as float32 C arrays, in order."""
     arrays = []
     for layer in layers:
         arrays.append(np.ascontiguousarray(layer.weight.detach().float().numpy().T))
@@ -105,15 +107,18 @@ def layer_arrays(*layers: nn.Linear) -> list[NDArray[np.float32]]:
 
 
 def empty_head(kind: int, **fields: Any) -> ActionHead:
-    """An ActionHead of the given kind with every field it does not use empty."""
-    defaults = dict(accel_mean=0.0, accel_std=1.0, theta=np.zeros((0, 5)), accel_clip=np.inf, mask_behind=False,
-                    noise=np.zeros((0, 0)), uniform=np.zeros((0, 0)), log_std_low=-np.inf, log_std_high=np.inf)
+    """Build an ActionHead of the given kind with every field it does not use empty."""
+    defaults = {'accel_mean': 0.0, 'accel_std': 1.0, 'theta': np.zeros((0, 5)), 'accel_clip': np.inf,
+                'mask_behind': False, 'noise': np.zeros((0, 0)), 'uniform': np.zeros((0, 0)),
+                'log_std_low': -np.inf, 'log_std_high': np.inf}
     return ActionHead(kind=kind, **{**defaults, **fields})
 
 
 def draws(generator: torch.Generator | None, rows: int, horizon: int, kinds: tuple[str, ...],
           dtype: torch.dtype = torch.float32) -> dict[str, NDArray[np.float64]]:
     """
+    Return the random numbers `act` draws over a horizon.
+
     The random numbers `act` draws over a horizon, in the order it draws them: per step one
     torch call per kind ('uniform': torch.rand, 'normal': torch.randn) of `rows` values of `dtype`.
 
@@ -161,6 +166,8 @@ class DriverPolicy(nn.Module):
 
     def compiled(self, state: Any, horizon: int) -> CompiledStep | None:
         """
+        Return this rollout's per-step computation as data, or None.
+
         This rollout's per-step computation as data for the compiled rollout, or None (the
         rollout then calls `act` at every step). It must act exactly as `act` would, drawing the
         same random numbers from the state's generator over `horizon` steps.
@@ -169,6 +176,8 @@ class DriverPolicy(nn.Module):
 
     def world_parameters(self, state: Any) -> NDArray[np.float64] | None:
         """
+        Return the driver parameters the world drives each rollout with, or None.
+
         (N, len(DRIVER_PARAMETERS)) driver parameters with which the world's own driver model (IDM,
         C-IDM, MOBIL) drives each rollout's vehicle, or None. A policy that returns them is not
         asked to `act`: the world drives its vehicles (the simulator's anchor, the Bayesian filter).
@@ -177,6 +186,8 @@ class DriverPolicy(nn.Module):
 
     def world_yielding(self, state: Any) -> NDArray[np.bool_] | None:
         """
+        Return whether each world-driven driver starts yielding, or None.
+
         (N,) whether each world-driven row's driver starts the rollout yielding to its current merger
         (C-IDM's sticky state, which the scene does not show), or None: the scene's own state.
         Read only when `world_parameters` is given.

@@ -10,7 +10,16 @@ from typing import Any, Mapping
 
 from nidm_ros.configuration import ConfigError, from_mapping, to_mapping
 from nidm_ros.data.dataset import Scaler
-from nidm_ros.learning.baselines import CVAE, CVAEConfig, LatentMLP, LatentMLPConfig, LSTMConfig, LSTMPolicy, MLPConfig, MLPPolicy
+from nidm_ros.learning.baselines import (
+    CVAE,
+    CVAEConfig,
+    LatentMLP,
+    LatentMLPConfig,
+    LSTMConfig,
+    LSTMPolicy,
+    MLPConfig,
+    MLPPolicy,
+)
 from nidm_ros.learning.idm_filter import IDMFilter, IDMFilterConfig
 from nidm_ros.learning.idm_layer import parameter_bounds
 from nidm_ros.learning.nidm import NIDM, NIDMConfig
@@ -31,14 +40,15 @@ LEARNED_MODELS = ('nidm', 'cvae', 'mlp', 'lstm', 'latent_mlp')
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:
-    """A configuration dataclass as nested plain lists, numbers and strings (for checkpoints)."""
+    """Return a configuration dataclass as nested plain lists, numbers and strings (for checkpoints)."""
     return to_mapping(config)
 
 
 def config_from_dict(cls: type, data: Mapping[str, Any]) -> Any:
     """
-    Rebuild a configuration dataclass from plain data, checking names and types (missing fields
-    take their defaults).
+    Rebuild a configuration dataclass from plain data.
+
+    It checks names and types (missing fields take their defaults).
 
     :raise ConfigError: for unknown fields or values of another type than the default's.
     """
@@ -47,8 +57,9 @@ def config_from_dict(cls: type, data: Mapping[str, Any]) -> Any:
 
 def default_config(name: str, sim_config: SimConfig | None = None) -> Any:
     """
-    The default configuration of a model; NIDM's parameter bounds and the filter's prior and road
-    follow the simulator's.
+    Return the default configuration of a model.
+
+    NIDM's parameter bounds and the filter's prior and road follow the simulator's.
 
     :param name: a key of MODELS.
     :param sim_config: the world the training data came from.

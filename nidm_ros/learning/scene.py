@@ -1,5 +1,7 @@
 """
-What every rollout shares: standardized features from raw channels, the ego's predicted state
+What every rollout shares.
+
+Standardized features from raw channels, the ego's predicted state
 written into the channels, and the point-mass kinematics of paper eqs. 6–7.
 
 Training, the closed-loop evaluation and the predictor all step policies with these helpers, so
@@ -11,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from nidm_ros.data.dataset import Scaler
-from nidm_ros.data.features import CH, N_FEATURES, TRACK_CHANNELS, scene_features
+from nidm_ros.data.features import CH, N_FEATURES, scene_features, TRACK_CHANNELS
 
 UNOBSERVED_CHANNELS = ('ego_accel', 'leader_accel', 'merger_accel', 'attention')
 """Channels no policy may see: this step's accelerations (what is being decided) and the
@@ -25,6 +27,8 @@ class FeatureScaler:
 
     def __init__(self, scaler: Scaler, ramp_end: float, dtype: torch.dtype = torch.float32):
         """
+        Build the scene.
+
         :param scaler: the dataset's standardization statistics and fill values.
         :param ramp_end: the ramp's end x [m] (the merge point of feature 12).
         :param dtype: dtype of the features.

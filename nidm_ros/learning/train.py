@@ -18,14 +18,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+from dataclasses import dataclass
 import hashlib
 import json
 import math
 import os
+from pathlib import Path
 import sys
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,13 +33,14 @@ import torch
 import torch.distributed as dist
 from torch.nn.parallel import DistributedDataParallel
 
-from nidm_ros.configuration import ConfigError, Validated, from_mapping
+from nidm_ros.configuration import ConfigError, from_mapping, Validated
 from nidm_ros.data.dataset import DatasetError
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.checkpoint import save_checkpoint, update_metrics
 from nidm_ros.learning.nidm import LatentRolloutPolicy
 from nidm_ros.learning.objective import HUBER_ONLY, LossContext, Objective, RolloutLossConfig
 from nidm_ros.learning.registry import build_policy, default_config
+
 
 @dataclass(frozen=True)
 class TrainConfig(Validated):
@@ -95,7 +96,7 @@ class TrainConfig(Validated):
     @staticmethod
     def of_mapping(data: dict[str, Any]) -> 'TrainConfig':
         """
-        A configuration from plain data (a checkpoint's train_config).
+        Build a configuration from plain data (a checkpoint's train_config).
 
         A record from before issue 13 has no rollout_loss and no calibration_holdout: it was trained with the
         Huber recipe (HUBER_ONLY) and validated on every validation window; other missing fields take their defaults.
@@ -304,7 +305,7 @@ def _train_epoch(run: _Step, data: WindowData, order: torch.Tensor, local_batch:
 def _validate(objective: Objective, data: WindowData, val_index: torch.Tensor, prior_index: torch.Tensor,
               context: LossContext, config: TrainConfig, rank: int,
               world: int) -> tuple[dict[str, float], dict[str, float]]:
-    """Validation losses (full β, with their own seeded latent draws, so training is not disturbed)."""
+    """Return the validation losses (full β, with their own seeded latent draws, so training is not disturbed)."""
     objective.eval()
     context.kl_scale = 1.0
     with torch.random.fork_rng():
@@ -321,7 +322,7 @@ def _validate(objective: Objective, data: WindowData, val_index: torch.Tensor, p
 
 def _dataset_record(data: WindowData, dataset_path: str | Path | None, val_index: torch.Tensor,
                     calibration_index: torch.Tensor) -> dict[str, Any]:
-    """What the checkpoint records of its training data."""
+    """Return what the checkpoint records of its training data."""
     dataset = data.dataset
     return {'path': str(dataset_path) if dataset_path else None,
             'sha256': _sha256(dataset_path) if dataset_path else None, 'seed': dataset.config.seed,
@@ -332,14 +333,14 @@ def _dataset_record(data: WindowData, dataset_path: str | Path | None, val_index
 
 def _epoch_message(config: TrainConfig, row: dict[str, Any], train_metrics: dict[str, float],
                    val: dict[str, float], prior: dict[str, float], improved: bool) -> str:
-    """The line printed after each epoch."""
+    """Return the line printed after each epoch."""
     return (f'epoch {row["epoch"]}/{config.epochs}: train {train_metrics.get("loss", math.nan):.4f}  '
             f'val {val["loss"]:.4f}' + (f'  val(prior) {prior["loss"]:.4f}' if prior else '')
             + f'  {row["seconds"]:.0f} s' + ('  * best' if improved else ''))
 
 
 def _validation_windows(data: WindowData, config: TrainConfig, world: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """The validation windows (at most config.val_windows of them) and the calibration windows held out."""
+    """Return the validation windows (at most config.val_windows of them) and the calibration windows held out."""
     val_index, calibration_index = data.validation_split(config.calibration_holdout, config.seed)
     if config.val_windows:
         shuffled = torch.randperm(len(val_index), generator=torch.Generator().manual_seed(config.seed))

@@ -30,13 +30,13 @@ def short_data(short_dataset):
 
 @pytest.fixture(scope='session')
 def short_context(short_data):
-    """The earlier recipe's loss: one rollout per window, Huber losses and KL."""
+    """Return the earlier recipe's loss: one rollout per window, Huber losses and KL."""
     return LossContext.of_data(short_data, rollout_loss=HUBER_ONLY)
 
 
 @pytest.fixture(scope='session')
 def short_score_context(short_data):
-    """The default loss: the fair CRPS of K prior rollouts, KL and the θ spread bonus."""
+    """Return the default loss: the fair CRPS of K prior rollouts, KL and the θ spread bonus."""
     return LossContext.of_data(short_data)
 
 

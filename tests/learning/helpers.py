@@ -7,11 +7,13 @@ import torch
 from nidm_ros.learning.registry import build_policy, default_config
 
 TINY = {
-    'nidm': dict(history_hidden=16, future_hidden=8, belief_hidden=16, projection_hidden=16, attention_hidden=16),
-    'cvae': dict(history_hidden=16, future_hidden=8, belief_hidden=16, projection_hidden=16, decoder_hidden=16),
-    'mlp': dict(hidden=16),
-    'lstm': dict(hidden=16),
-    'latent_mlp': dict(encoder_hidden=16, hidden=16),
+    'nidm': {'history_hidden': 16, 'future_hidden': 8, 'belief_hidden': 16, 'projection_hidden': 16,
+             'attention_hidden': 16},
+    'cvae': {'history_hidden': 16, 'future_hidden': 8, 'belief_hidden': 16, 'projection_hidden': 16,
+             'decoder_hidden': 16},
+    'mlp': {'hidden': 16},
+    'lstm': {'hidden': 16},
+    'latent_mlp': {'encoder_hidden': 16, 'hidden': 16},
 }
 """Small sizes of every model for tests."""
 

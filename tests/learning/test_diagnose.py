@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
+from nidm_ros.cli import main as nidm
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.checkpoint import load_checkpoint
-from nidm_ros.cli import main as nidm
 from nidm_ros.learning.diagnose import sample_calibration
 from nidm_ros.learning.train import train, TrainConfig
 from tests.learning.helpers import tiny_config
@@ -21,8 +21,8 @@ def synthetic(drivers: int, samples: int, width: float, seed: int = 0):
     true = walk(drivers, 50)
     predicted = width * walk(drivers, samples, 50)
     theta_true = rng.uniform(0, 1, (drivers, 5))
-    theta = rng.uniform(0, 1, (drivers, samples, 5)) if width == 1.0 else 0.5 + 0.1 * (rng.uniform(0, 1, (drivers,
-                                                                                                         samples, 5)))
+    theta = (rng.uniform(0, 1, (drivers, samples, 5)) if width == 1.0
+             else 0.5 + 0.1 * (rng.uniform(0, 1, (drivers, samples, 5))))
     return predicted, true, theta, theta_true
 
 

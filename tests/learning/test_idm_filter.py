@@ -24,14 +24,18 @@ from tests.sim.helpers import make_world
 
 CONFIG = SimConfig()
 ROAD = Road.of(CONFIG)
-TRUE_DRIVER = dict(desired_speed=22.0, time_headway=1.2, min_gap=2.5, max_accel=3.0, max_decel=2.5)
+TRUE_DRIVER = {'desired_speed': 22.0, 'time_headway': 1.2, 'min_gap': 2.5, 'max_accel': 3.0, 'max_decel': 2.5}
 """A hand-made follower, inside the prior's ranges and away from their middle."""
-SHARP = dict(accel_noise=0.01, particles=512, moves=4, warm_start=False)
+SHARP = {'accel_noise': 0.01, 'particles': 512, 'moves': 4, 'warm_start': False}
 """A filter for the recovery tests: small noise, more particles and moves than the shipped one."""
 
 
 def leader_profile(t: int) -> float:
-    """The leader cruises, brakes at 3 m/s² for 1 s, accelerates at 2 m/s² for 1 s, cruises [m/s²]."""
+    """
+    Return the leader's acceleration [m/s²] at step t.
+
+    The leader cruises, brakes at 3 m/s² for 1 s, accelerates at 2 m/s² for 1 s, cruises.
+    """
     return 0.0 if t < 5 else -3.0 if t < 15 else 2.0 if t < 25 else 0.0
 
 

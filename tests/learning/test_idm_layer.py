@@ -11,16 +11,16 @@ from nidm_ros.sim.config import DriverConfig, IDM_PARAMETERS, ParameterRange
 
 def random_scene(n, seed):
     rng = np.random.default_rng(seed)
-    return dict(
-        speed=rng.uniform(0.0, 30.0, n),
-        gap=np.concatenate([rng.uniform(-5.0, 150.0, n - 8), [np.inf] * 4, [0.0, 1e-4, 0.01, 0.02]]),
-        approach_rate=rng.uniform(-10.0, 10.0, n),
-        desired_speed=rng.uniform(15.0, 25.0, n),
-        time_headway=rng.uniform(0.5, 2.0, n),
-        min_gap=rng.uniform(1.0, 5.0, n),
-        max_accel=rng.uniform(2.0, 4.0, n),
-        max_decel=rng.uniform(2.0, 4.0, n),
-    )
+    return {
+        'speed': rng.uniform(0.0, 30.0, n),
+        'gap': np.concatenate([rng.uniform(-5.0, 150.0, n - 8), [np.inf] * 4, [0.0, 1e-4, 0.01, 0.02]]),
+        'approach_rate': rng.uniform(-10.0, 10.0, n),
+        'desired_speed': rng.uniform(15.0, 25.0, n),
+        'time_headway': rng.uniform(0.5, 2.0, n),
+        'min_gap': rng.uniform(1.0, 5.0, n),
+        'max_accel': rng.uniform(2.0, 4.0, n),
+        'max_decel': rng.uniform(2.0, 4.0, n),
+    }
 
 
 def test_idm_layer_equals_the_simulator_in_float64_up_to_the_six_metre_per_second_squared_clip():

@@ -21,10 +21,10 @@ def test_the_default_recipe_is_the_crps_of_eight_prior_rollouts_without_huber_te
 
 
 @pytest.mark.parametrize('fields, words', [
-    (dict(score='brier'), 'score must be one of'),
-    (dict(prior_samples=1), 'prior_samples >= 2'),
-    (dict(score_weight=-1.0), '>= 0'),
-    (dict(score='none', huber_rollout=False), 'nothing is fitted'),
+    ({'score': 'brier'}, 'score must be one of'),
+    ({'prior_samples': 1}, 'prior_samples >= 2'),
+    ({'score_weight': -1.0}, '>= 0'),
+    ({'score': 'none', 'huber_rollout': False}, 'nothing is fitted'),
 ])
 def test_a_rollout_loss_that_cannot_train_is_refused(fields, words):
     with pytest.raises(ConfigError, match=words):
@@ -33,8 +33,8 @@ def test_a_rollout_loss_that_cannot_train_is_refused(fields, words):
 
 def test_a_training_configuration_without_the_rollout_loss_takes_its_defaults():
     # checkpoints written before the rollout loss was configurable hold no such field
-    old = {k: v for k, v in dataclasses.asdict(TrainConfig(epochs=3)).items() if k not in ('rollout_loss',
-                                                                                          'calibration_holdout')}
+    old = {k: v for k, v in dataclasses.asdict(TrainConfig(epochs=3)).items()
+           if k not in ('rollout_loss', 'calibration_holdout')}
     assert TrainConfig.of_mapping(old) == TrainConfig(epochs=3)
     assert TrainConfig.of_mapping({'rollout_loss': {'score': 'energy'}}).rollout_loss.score == 'energy'
 
@@ -53,8 +53,8 @@ def test_the_score_trains_the_prior_and_only_the_kl_reaches_the_posterior(model_
     assert prior_grad > 0 and posterior_grad == 0
 
 
-def test_the_theta_spread_bonus_lowers_the_loss_by_its_weight_times_the_spread(short_dataset, short_data,
-                                                                             short_score_context):
+def test_the_theta_spread_bonus_lowers_the_loss_by_its_weight_times_the_spread(
+        short_dataset, short_data, short_score_context):
     policy = build_policy('nidm', tiny_config('nidm', short_dataset), short_dataset.scaler).eval()
     batch = short_data.batch(short_data.train_index[:16])
     losses = {}

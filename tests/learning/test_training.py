@@ -39,8 +39,8 @@ def fit(policy, data, context, batch_size: int, steps: int = 200, kl_warmup_step
 
 @pytest.mark.parametrize('model_name', ['nidm', 'cvae'])
 @pytest.mark.parametrize('recipe', ['huber', 'score'])
-def test_a_few_hundred_rollout_steps_cut_the_loss_by_a_clear_factor(model_name, recipe, short_dataset, short_data,
-                                                                     short_context, short_score_context):
+def test_a_few_hundred_rollout_steps_cut_the_loss_by_a_clear_factor(
+        model_name, recipe, short_dataset, short_data, short_context, short_score_context):
     dataset, data = short_dataset, short_data
     context = short_context if recipe == 'huber' else short_score_context
     policy = tiny_policy(model_name, dataset, seed=1)

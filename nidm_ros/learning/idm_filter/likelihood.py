@@ -1,4 +1,6 @@
 """
+The filter's model in ψ̃-space, compiled.
+
 The filter's model in ψ̃-space, compiled: the world's prior as a density of a particle (with the
 particle's driver parameters), and the log-likelihood of parameter sets given one driver's history.
 """
@@ -11,14 +13,40 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from nidm_ros.learning.idm_filter.observations import (_ACCEL, _KIND, _L_GAP, _L_RATE, _L_X, _M_GAP, _M_MERGING,
-                                                       _M_RATE, _M_V, _M_X, _M_Y, _POSSIBLE, _SAME_M, _V, _X,
-                                                       N_PARAMETERS, OFF_MAIN_ROAD, SKIP)
+from nidm_ros.learning.idm_filter.observations import (
+    _ACCEL,
+    _KIND,
+    _L_GAP,
+    _L_RATE,
+    _L_X,
+    _M_GAP,
+    _M_MERGING,
+    _M_RATE,
+    _M_V,
+    _M_X,
+    _M_Y,
+    _POSSIBLE,
+    _SAME_M,
+    _V,
+    _X,
+    N_PARAMETERS,
+    OFF_MAIN_ROAD,
+    SKIP,
+)
 from nidm_ros.sim.attention import yields_scalar
 from nidm_ros.sim.drivers import beta_shapes, parameter_value
 from nidm_ros.sim.idm import idm_scalar
-from nidm_ros.sim.kernel import (DESIRED_SPEED, MAX_ACCEL, MAX_DECEL, MIN_GAP, POLITENESS, SAFE_BRAKING, TIME_HEADWAY,
-                                 Road, applied_acceleration)
+from nidm_ros.sim.kernel import (
+    applied_acceleration,
+    DESIRED_SPEED,
+    MAX_ACCEL,
+    MAX_DECEL,
+    MIN_GAP,
+    POLITENESS,
+    Road,
+    SAFE_BRAKING,
+    TIME_HEADWAY,
+)
 
 N_LATENT = N_PARAMETERS + 1
 """Dimensions of a particle in ψ̃-space: logit of s = (ψ − low)/(high − low), then logit ψ̃ of every parameter."""
@@ -38,6 +66,8 @@ def _mix(la: float, lb: float) -> float:
 def prior_and_parameters(u: NDArray, ranges: NDArray, relevant: NDArray, precision: float, psi_low: float,
                          psi_high: float, out: NDArray) -> float:
     """
+    Return the world's prior as a density of a particle.
+
     The world's prior as a density of a particle u = (logit s, logit ψ̃_1 … logit ψ̃_8), ψ = low + s·(high − low),
     marginal over the parameters the history cannot inform, and the particle's driver parameters.
 
@@ -80,6 +110,8 @@ def prior_and_parameters(u: NDArray, ranges: NDArray, relevant: NDArray, precisi
 def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigma: float, road: Road,
                     threshold: NDArray, out: NDArray, yielding: NDArray) -> int:
     """
+    Return the log-likelihood of P parameter sets given one driver's history.
+
     The log-likelihood of P parameter sets given one driver's history, up to a constant:
     Σ_t −½((a_t − â_t(θ))/σ)² over the observed rows, â_t the world's applied acceleration of a
     main-road driver with parameters θ: its IDM demand towards its leader (free road without one)
@@ -156,7 +188,7 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
 
 @numba.njit(cache=True, error_model='numpy')
 def _off_main_road(out: NDArray, lb: NDArray, split: NDArray, flag_a: NDArray) -> None:
-    """A row off the main road: no driver yields there, so the two branches of every particle agree (mixed)."""
+    """Score a row off the main road: no driver yields there, so the two branches of every particle agree (mixed)."""
     for i in range(out.shape[0]):
         if split[i]:
             out[i], split[i] = _mix(out[i], lb[i]), False
@@ -167,6 +199,8 @@ def _off_main_road(out: NDArray, lb: NDArray, split: NDArray, flag_a: NDArray) -
 def _last_row(out: NDArray, lb: NDArray, split: NDArray, alive: NDArray, flag_a: NDArray, flag_b: NDArray,
               yielding: NDArray) -> None:
     """
+    Finish the likelihood after the last row.
+
     After the last row: −inf for the particles stopped early, the branches still apart mixed, and each
     particle's yield flag (the likelier branch's).
     """

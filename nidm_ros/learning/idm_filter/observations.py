@@ -1,4 +1,6 @@
 """
+The observations of a history as the filter's compiled likelihood reads them.
+
 The observations of a history as the filter's compiled likelihood reads them: one row per history
 row that has a successor (the acceleration applied at it, the ego, its leader and its merger), the
 kind of each row, and the parameters the history can inform.
@@ -15,8 +17,16 @@ from numpy.typing import NDArray
 from nidm_ros.data.features import CH, FEATURE_NAMES, N_FEATURES, scene_features
 from nidm_ros.sim.attention import yields_scalar
 from nidm_ros.sim.config import DRIVER_PARAMETERS
-from nidm_ros.sim.kernel import (DESIRED_SPEED, MAX_ACCEL, MAX_DECEL, MIN_GAP, POLITENESS, SAFE_BRAKING, TIME_HEADWAY,
-                                 Road)
+from nidm_ros.sim.kernel import (
+    DESIRED_SPEED,
+    MAX_ACCEL,
+    MAX_DECEL,
+    MIN_GAP,
+    POLITENESS,
+    Road,
+    SAFE_BRAKING,
+    TIME_HEADWAY,
+)
 
 N_PARAMETERS = len(DRIVER_PARAMETERS)
 
@@ -54,7 +64,7 @@ class Observations(NamedTuple):
 
 def observations(channels: NDArray[np.float64], road: Road, merger_jump: float) -> Observations:
     """
-    The observations of raw history channels (B, H, len(TRACK_CHANNELS)), oldest row first.
+    Return the observations of raw history channels (B, H, len(TRACK_CHANNELS)), oldest row first.
 
     Row t's observation is the acceleration applied at row t, row t + 1's `ego_prev_accel`. A row
     equal to the next one is padding and skipped.

@@ -1,4 +1,6 @@
 """
+The filter as a DriverPolicy.
+
 The filter as a DriverPolicy: its settings (`IDMFilterConfig`: the world's prior and road), the
 posterior of B histories (`IDMFilter.posterior`, warm-started from the previous step's), and the
 rollout state whose parameters and yield flags the world's drivers drive.
@@ -6,21 +8,21 @@ rollout state whose parameters and yield flags the world's drivers drive.
 
 from __future__ import annotations
 
-import math
 from collections import OrderedDict
 from dataclasses import dataclass
+import math
 from typing import NamedTuple
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
+import torch
 
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.learning.idm_filter.likelihood import EDGE, N_LATENT
 from nidm_ros.learning.idm_filter.observations import N_PARAMETERS, observations
-from nidm_ros.learning.idm_filter.sampler import DIAGNOSTICS, Settings, filter_drivers
+from nidm_ros.learning.idm_filter.sampler import DIAGNOSTICS, filter_drivers, Settings
 from nidm_ros.learning.policy import Action, DriverPolicy
-from nidm_ros.sim.config import DRIVER_PARAMETERS, IDM_PARAMETERS, DriverConfig, ParameterRange, SimConfig
+from nidm_ros.sim.config import DRIVER_PARAMETERS, DriverConfig, IDM_PARAMETERS, ParameterRange, SimConfig
 from nidm_ros.sim.drivers import beta_shape_arrays, sample_driver_parameters
 from nidm_ros.sim.kernel import Road
 
@@ -73,7 +75,7 @@ class IDMFilterConfig:
 
     @staticmethod
     def of_world(sim_config: SimConfig, **settings) -> 'IDMFilterConfig':
-        """The filter for a world: its prior and road, with the given settings."""
+        """Return the filter for a world: its prior and road, with the given settings."""
         drivers = sim_config.drivers
         return IDMFilterConfig(
             precision=float(drivers.precision),
@@ -83,13 +85,13 @@ class IDMFilterConfig:
             road=tuple(float(x) for x in Road.of(sim_config)), **settings)
 
     def prior(self) -> DriverConfig:
-        """The world's DriverConfig this filter's prior is."""
+        """Return the world's DriverConfig this filter's prior is."""
         ranges = {n: ParameterRange(*r) for n, r in zip(DRIVER_PARAMETERS, self.parameter_ranges)}
         return DriverConfig(precision=self.precision, aggressiveness_low=self.aggressiveness[0],
                             aggressiveness_high=self.aggressiveness[1], **ranges)
 
     def world_road(self) -> Road:
-        """The kernel's Road."""
+        """Return the kernel's Road."""
         return Road(*(float(x) for x in self.road))
 
     def validate(self) -> 'IDMFilterConfig':
@@ -105,7 +107,6 @@ class IDMFilterConfig:
                              f'road the {len(Road._fields)} fields of sim.kernel.Road')
         self.prior().validate()
         return self
-
 
 
 @dataclass
@@ -147,7 +148,7 @@ class FilterState(NamedTuple):
 
 
 def seed_of(generator: torch.Generator | None) -> int:
-    """A 62-bit seed drawn from a torch generator (None: torch's global one)."""
+    """Draw a 62-bit seed from a torch generator (None: torch's global one)."""
     return int(torch.randint(0, 2 ** 62, (1,), generator=generator).item())
 
 
@@ -158,6 +159,8 @@ class IDMFilter(DriverPolicy):
 
     def __init__(self, config: IDMFilterConfig = IDMFilterConfig(), scaler: Scaler | None = None):
         """
+        Build the filter.
+
         :param config: the filter's settings, the world's prior and road.
         :param scaler: the dataset's statistics (unused: the filter reads raw channels; kept so the
             checkpoint and the predictor treat it like any model).
@@ -188,7 +191,7 @@ class IDMFilter(DriverPolicy):
         return u.reshape(drivers, c.particles, N_LATENT)
 
     def settings(self) -> Settings:
-        """The constants of the compiled filter."""
+        """Return the constants of the compiled filter."""
         c = self.config
         return Settings(self._ranges, float(c.precision), float(c.aggressiveness[0]), float(c.aggressiveness[1]),
                         1.0 / c.accel_noise, self._road, float(c.ess_fraction), int(c.moves), int(c.final_moves),

@@ -1,5 +1,7 @@
 """
-The filter's sampler, compiled: per driver, adaptive tempering from the prior (`filter_driver`) or
+The filter's sampler, compiled.
+
+Per driver, adaptive tempering from the prior (`filter_driver`) or
 the posterior carried over from the previous history (`refilter_driver`), systematic resampling and
 random-walk Metropolis–Hastings moves in ψ̃-space, then K posterior samples; `filter_drivers` runs
 B drivers.
@@ -38,7 +40,7 @@ def _ess(log_lik: NDArray, step: float, top: float) -> float:
 
 @numba.njit(cache=True, error_model='numpy')
 def _next_step(log_lik: NDArray, beta: float, target: float) -> float:
-    """The tempering increment δβ ≤ 1 − β whose reweighting has ESS ≈ target (bisection in log δβ)."""
+    """Return the tempering increment δβ ≤ 1 − β whose reweighting has ESS ≈ target (bisection in log δβ)."""
     top = log_lik.max()
     if _ess(log_lik, 1.0 - beta, top) >= target:
         return 1.0 - beta
@@ -57,7 +59,9 @@ def _next_step(log_lik: NDArray, beta: float, target: float) -> float:
 @numba.njit(cache=True, error_model='numpy')
 def _cholesky_of_covariance(u: NDArray, relevant: NDArray, out: NDArray) -> None:
     """
-    out (d, d): the lower Cholesky factor of the particles' covariance (d, d), with a small ridge, over
+    Write the lower Cholesky factor of the particles' covariance.
+
+    Out (d, d): the lower Cholesky factor of the particles' covariance (d, d), with a small ridge, over
     ψ and the relevant parameters (8,); the rows of the others are zero (a step leaves them alone).
     """
     n, d = u.shape
@@ -160,6 +164,8 @@ def _resample(log_weights: NDArray, pop: Population, scratch: Population) -> Non
 def _move(rows, two_branches, relevant, pop: Population, beta: float, chol, scale: float, s: Settings,
           proposal: Population, threshold, log_u, z) -> tuple[float, int]:
     """
+    Move every particle once by random-walk Metropolis–Hastings.
+
     One random-walk Metropolis–Hastings move of every particle of `pop`, targeting prior·likelihood^β: the
     step `scale`·chol·z, z of independent uniform components of unit variance (any symmetric step keeps
     the target, and uniform ones are the cheapest to draw). A proposal's likelihood stops as soon as it
@@ -197,7 +203,7 @@ def _move(rows, two_branches, relevant, pop: Population, beta: float, chol, scal
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def _adapt(scale: float, acceptance: float) -> float:
-    """The random walk's step after a move: larger above 30 % acceptance, smaller below 20 %."""
+    """Return the random walk's step after a move: larger above 30 % acceptance, smaller below 20 %."""
     return scale * 1.2 if acceptance > 0.3 else scale * 0.8 if acceptance < 0.2 else scale
 
 
@@ -243,8 +249,12 @@ def _scratch(n: int, d: int, parameters: int) -> _Scratch:
 @numba.njit(cache=True, error_model='numpy')
 def _moves(rows, two_branches, relevant, pop: Population, beta: float, scale: float, count: int, s: Settings,
            w: _Scratch) -> tuple[float, float, int]:
-    """`count` moves of the population with the covariance of its particles; returns the adapted scale,
-    the last acceptance rate and the rows spent."""
+    """
+    Move the population `count` times.
+
+    `count` moves of the population with the covariance of its particles; returns the adapted scale,
+    the last acceptance rate and the rows spent.
+    """
     _cholesky_of_covariance(pop.u, relevant, w.chol)
     acceptance, work = 0.0, 0
     for _ in range(count):
@@ -259,6 +269,8 @@ def _moves(rows, two_branches, relevant, pop: Population, beta: float, scale: fl
 def _finish(rows, two_branches, relevant, pop: Population, scale: float, s: Settings, w: _Scratch,
             samples: Population, diagnostics: NDArray) -> int:
     """
+    Draw K posterior samples.
+
     K samples evenly along the equally weighted population (resampling keeps the copies of one ancestor
     together, so they come from distinct ancestors where possible), each moved `final_moves` times more
     (with the population's covariance, `w.chol`); then the parameters the history does not inform drawn
@@ -331,6 +343,8 @@ def filter_driver(rows: NDArray, two_branches: bool, relevant: NDArray, pop: Pop
 def refilter_driver(rows: NDArray, two_branches: bool, relevant: NDArray, pop: Population, s: Settings, seed: int,
                     samples: Population, diagnostics: NDArray) -> bool:
     """
+    Carry the posterior of the driver's previous history over to this one.
+
     Carry the posterior of the driver's previous history (its window one step earlier) over to this one:
     reweight its particles by L(this history)/L(previous history), an exact importance step between the
     two posteriors (same prior), resample, move `moves` times at β = 1 and finish as `filter_driver`.
@@ -369,6 +383,8 @@ def filter_drivers(rows: NDArray, two_branches: NDArray, relevant: NDArray, warm
                    params: NDArray, log_lik: NDArray, flags: NDArray, s: Settings, seeds: NDArray, sample_u: NDArray,
                    sample_params: NDArray, sample_flags: NDArray, diagnostics: NDArray) -> NDArray:
     """
+    Filter B drivers.
+
     B drivers: `refilter_driver` where `warm` (B,) (u, params, log_lik the previous posterior), else (or
     where that declines) `filter_driver` (u prior draws). rows (B, H − 1, ·), relevant (B, 8), u (B, P, 9),
     params (B, P, 8), log_lik and flags (B, P), seeds (B,), sample_u (B, K, 9), sample_params (B, K, 8),
