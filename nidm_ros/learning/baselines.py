@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import NamedTuple
+from typing import cast, NamedTuple
 
 import numpy as np
 import torch
@@ -128,6 +128,8 @@ class LikelihoodPolicy(DriverPolicy):
 
     stochastic = True
     """Sample actions (True) or take the mean / most likely mode (False)."""
+    accel_mean: torch.Tensor  # buffers, registered in __init__ (declared for the type checker)
+    accel_std: torch.Tensor
 
     def __init__(self, config, scaler: Scaler):
         super().__init__()
@@ -190,7 +192,7 @@ class MLPPolicy(LikelihoodPolicy):
         """Return the two hidden layers as a step network (the first layer's bias as the context)."""
         if self.config.hidden_layers != 2:
             return None
-        first, second, out = self.net[0], self.net[2], self.net[4]
+        first, second, out = (cast(nn.Linear, self.net[i]) for i in (0, 2, 4))
         w_features, bias, w_hidden, b_hidden, w_out, b_out = layer_arrays(first, second, out)
         context = np.ascontiguousarray(np.broadcast_to(bias, (state.rows, len(bias))))
         network = StepWeights(context, w_features, w_hidden, b_hidden, w_out, b_out, 0.0)
@@ -288,7 +290,7 @@ class LatentMLP(LikelihoodPolicy):
         """Return the decoder as a step network: its first layer's latent part is the context."""
         if not self.stochastic:
             return None  # the most likely mode: left to `act`
-        first, second, out = self.decoder[0], self.decoder[2], self.decoder[4]
+        first, second, out = (cast(nn.Linear, self.decoder[i]) for i in (0, 2, 4))
         d = self.config.latent_dim
         with torch.no_grad():
             context = state.latent.float() @ first.weight[:, :d].T.float() + first.bias.float()  # (N, hidden)

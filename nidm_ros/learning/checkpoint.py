@@ -24,7 +24,7 @@ import os
 from pathlib import Path
 import secrets
 import sys
-from typing import Any
+from typing import Any, cast
 
 import torch
 
@@ -80,7 +80,7 @@ class CheckpointInfo:
 def _plain(value: Any) -> Any:
     """Nested dataclasses, tuples and numbers as JSON-style plain data."""
     if dataclasses.is_dataclass(value):
-        value = dataclasses.asdict(value)
+        value = dataclasses.asdict(cast(Any, value))  # an instance here: configurations hold no classes
     return json.loads(json.dumps(value))
 
 

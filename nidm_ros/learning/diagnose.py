@@ -54,7 +54,7 @@ THETA_LEVEL = 0.9
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     """Spearman rank correlation of two samples (continuous values, so ties are negligible)."""
     ranks = [np.argsort(np.argsort(x)).astype(np.float64) for x in (a, b)]
-    return float(np.corrcoef(*ranks)[0, 1])
+    return float(np.corrcoef(ranks[0], ranks[1])[0, 1])
 
 
 def sample_calibration(position: np.ndarray, true_position: np.ndarray, dt: float,

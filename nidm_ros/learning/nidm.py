@@ -236,6 +236,9 @@ class IDMDecoder(nn.Module):
 class LatentRolloutPolicy(DriverPolicy):
     """Base of NIDM and the CVAE: Z from the prior (or the posterior in training), one rollout per Z."""
 
+    accel_mean: torch.Tensor  # buffers, registered in __init__ (declared for the type checker)
+    accel_std: torch.Tensor
+
     def __init__(self, config: Any, scaler: Scaler):
         super().__init__()
         self.config = config
