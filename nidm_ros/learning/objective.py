@@ -24,7 +24,7 @@ The rollout loss (`RolloutLossConfig` says which terms) is, on standardized targ
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Callable, cast, NamedTuple, Sequence
 
 import torch
 from torch import nn
@@ -105,8 +105,8 @@ class LossContext:
     """(F,) std of the speed change v^{t+k} − v^t over the training windows [m/s]; the score needs it."""
 
     @staticmethod
-    def create(scaler: Scaler, ramp_end: float, dt: float, speed_change_std: Sequence[float] | None = None,
-               **kwargs: Any) -> 'LossContext':
+    def create(scaler: Scaler, ramp_end: float, dt: float,
+               speed_change_std: Sequence[float] | torch.Tensor | None = None, **kwargs: Any) -> 'LossContext':
         """Build a context from a dataset scaler (and the speed statistics, which the score needs)."""
         speed = None if speed_change_std is None else torch.as_tensor(speed_change_std, dtype=torch.float32)
         return LossContext(features=FeatureScaler(scaler, ramp_end), dt=dt,
@@ -187,7 +187,8 @@ def rollout_losses(policy: DriverPolicy, result: Rollout, batch: Batch,
 
     :return: {'accel': L_a, 'displacement': L_x}, each a scalar.
     """
-    accel_mean, accel_std = policy.accel_mean, policy.accel_std
+    # the policies' registered buffers (nn.Module.__getattr__ types them Tensor | Module)
+    accel_mean, accel_std = cast(torch.Tensor, policy.accel_mean), cast(torch.Tensor, policy.accel_std)
     predicted_a = (result.accel - accel_mean) / accel_std  # (B, F)
     true_a = (batch.accel - accel_mean) / accel_std
     x0 = batch.channels[:, 0, _POSITION][:, None]
@@ -246,4 +247,6 @@ class Objective(nn.Module):
 
     def forward(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
         """:return: {'loss': the total to minimize, and its named components}."""
-        return self.policy.loss(batch, context)
+        # every trainable policy defines loss; DriverPolicy does not declare it, so nn.Module.__getattr__ types it
+        loss = cast(Callable[[Batch, LossContext], dict[str, torch.Tensor]], self.policy.loss)
+        return loss(batch, context)
