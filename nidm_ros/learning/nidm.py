@@ -24,7 +24,7 @@ concatenation.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, cast, NamedTuple
 
 import numpy as np
 import torch
@@ -222,7 +222,7 @@ class IDMDecoder(nn.Module):
 
     def __init__(self, latent_dim: int, hidden: int, bounds: ParameterBounds, slope: float):
         super().__init__()
-        self.bounds = tuple(tuple(b) for b in bounds)
+        self.bounds = cast(ParameterBounds, tuple(tuple(b) for b in bounds))  # (low, high) pairs
         self.net = nn.Sequential(nn.Linear(latent_dim, hidden), nn.LeakyReLU(slope), nn.Linear(hidden, len(bounds)))
 
     def forward(self, latent: torch.Tensor) -> torch.Tensor:

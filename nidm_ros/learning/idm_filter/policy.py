@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from dataclasses import dataclass
 import math
-from typing import NamedTuple
+from typing import cast, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -219,7 +219,7 @@ class IDMFilter(DriverPolicy):
         u = np.zeros((drivers, p, N_LATENT))
         parameters, log_lik = np.zeros((drivers, p, N_PARAMETERS)), np.zeros((drivers, p))
         for b in np.nonzero(warm)[0]:
-            u[b], parameters[b], log_lik[b] = previous[b]
+            u[b], parameters[b], log_lik[b] = cast(tuple, previous[b])  # warm: an entry, not None
         u[~warm] = self.initial_particles(int((~warm).sum()), rng)
         flags = np.zeros((drivers, p), np.bool_)
         sample_u, sample_parameters = np.zeros((drivers, k, N_LATENT)), np.zeros((drivers, k, N_PARAMETERS))
@@ -227,22 +227,26 @@ class IDMFilter(DriverPolicy):
         diagnostics = np.zeros((drivers, len(DIAGNOSTICS)))
         seeds = rng.integers(0, 2 ** 32, drivers)
         settings = self.settings()
+        # the stubs are wrong here: numba's Dispatcher types the compiled function's arguments from one signature
+        # (the *cold unpacking, the count) and numpy's Generator.integers(size=int) returns an array, not a scalar
         declined = filter_drivers(obs.rows, obs.two_branches, obs.relevant, warm, u, parameters, log_lik, flags,
-                                  settings, seeds, sample_u, sample_parameters, sample_flags, diagnostics)
+                                  settings, seeds, sample_u, sample_parameters,  # type: ignore[arg-type]
+                                  sample_flags, diagnostics)
         if declined.any():  # carried over too far from this history: afresh from the prior
             index = np.nonzero(declined)[0]
             cold = [np.ascontiguousarray(a[index]) for a in (parameters, log_lik, flags, sample_u, sample_parameters,
                                                              sample_flags, diagnostics)]
             cold_u = np.ascontiguousarray(self.initial_particles(len(index), rng))
-            filter_drivers(obs.rows[index], obs.two_branches[index], obs.relevant[index], np.zeros(len(index), bool),
-                           cold_u, *cold[:3], settings, seeds[index] + 1, *cold[3:])
+            filter_drivers(obs.rows[index], obs.two_branches[index], obs.relevant[index],  # type: ignore[call-arg]
+                           np.zeros(len(index), bool),
+                           cold_u, *cold[:3], settings, seeds[index] + 1, *cold[3:])  # type: ignore[arg-type,index]
             u[index] = cold_u
             for target, part in zip((parameters, log_lik, flags, sample_u, sample_parameters, sample_flags,
                                      diagnostics), cold):
                 target[index] = part
         if c.warm_start:
-            for b, row in enumerate(channels[:, 1:]):
-                self._carry(row.tobytes(), (u[b].copy(), parameters[b].copy(), log_lik[b].copy()))
+            for d, row in enumerate(channels[:, 1:]):
+                self._carry(row.tobytes(), (u[d].copy(), parameters[d].copy(), log_lik[d].copy()))
         # a yield carries into the rollout only to the same merger
         flags &= obs.same_merger_now[:, None]
         sample_flags &= obs.same_merger_now[:, None]
