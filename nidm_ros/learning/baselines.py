@@ -110,7 +110,7 @@ class CVAEConfig:
 # blocks
 
 def mlp(inputs: int, hidden: int, layers: int, outputs: int) -> nn.Sequential:
-    """Map inputs -> `layers` × (Linear, ReLU) of `hidden` units -> Linear(outputs)."""
+    """Map `inputs` -> `layers` × (Linear, ReLU) of `hidden` units -> Linear(outputs)."""
     modules: list[nn.Module] = []
     for i in range(layers):
         modules += [nn.Linear(inputs if i == 0 else hidden, hidden), nn.ReLU()]

@@ -59,9 +59,9 @@ def _next_step(log_lik: NDArray, beta: float, target: float) -> float:
 @numba.njit(cache=True, error_model='numpy')
 def _cholesky_of_covariance(u: NDArray, relevant: NDArray, out: NDArray) -> None:
     """
-    Write the lower Cholesky factor of the particles' covariance.
+    Write the lower Cholesky factor of the particles' covariance into `out`.
 
-    Out (d, d): the lower Cholesky factor of the particles' covariance (d, d), with a small ridge, over
+    `out` (d, d): the lower Cholesky factor of the particles' covariance (d, d), with a small ridge, over
     ψ and the relevant parameters (8,); the rows of the others are zero (a step leaves them alone).
     """
     n, d = u.shape
