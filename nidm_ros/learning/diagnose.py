@@ -54,7 +54,7 @@ THETA_LEVEL = 0.9
 def spearman(a: np.ndarray, b: np.ndarray) -> float:
     """Spearman rank correlation of two samples (continuous values, so ties are negligible)."""
     ranks = [np.argsort(np.argsort(x)).astype(np.float64) for x in (a, b)]
-    return float(np.corrcoef(*ranks)[0, 1])
+    return float(np.corrcoef(ranks[0], ranks[1])[0, 1])
 
 
 def sample_calibration(position: np.ndarray, true_position: np.ndarray, dt: float,
@@ -135,6 +135,8 @@ def diagnose(path: Path, data: WindowData, windows: torch.Tensor, samples: int, 
 
 def diagnosis_windows(data: WindowData, checkpoint: Path, split: str, count: int, seed: int) -> torch.Tensor:
     """
+    Return random windows of a validation split.
+
     `count` random windows (fixed seed) of a validation split: 'calibration' (the episodes the
     checkpoint's training held out of its validation loss), 'selection' (the rest) or 'validation' (all).
     """

@@ -1,5 +1,7 @@
 """
-Training objectives: what a loss sees besides the batch, the closed-loop rollout loss of NIDM
+Training objectives.
+
+What a loss sees besides the batch, the closed-loop rollout loss of NIDM
 and the CVAE (paper eqs. 6–10), and the module that DistributedDataParallel wraps.
 
 The rollout loss (`RolloutLossConfig` says which terms) is, on standardized targets,
@@ -22,11 +24,11 @@ The rollout loss (`RolloutLossConfig` says which terms) is, on standardized targ
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple, Sequence
+from typing import Any, Callable, cast, NamedTuple, Sequence
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+import torch.nn.functional as F
 
 from nidm_ros.configuration import ConfigError, Validated
 from nidm_ros.data.dataset import Scaler
@@ -103,8 +105,8 @@ class LossContext:
     """(F,) std of the speed change v^{t+k} − v^t over the training windows [m/s]; the score needs it."""
 
     @staticmethod
-    def create(scaler: Scaler, ramp_end: float, dt: float, speed_change_std: Sequence[float] | None = None,
-               **kwargs: Any) -> 'LossContext':
+    def create(scaler: Scaler, ramp_end: float, dt: float,
+               speed_change_std: Sequence[float] | torch.Tensor | None = None, **kwargs: Any) -> 'LossContext':
         """Build a context from a dataset scaler (and the speed statistics, which the score needs)."""
         speed = None if speed_change_std is None else torch.as_tensor(speed_change_std, dtype=torch.float32)
         return LossContext(features=FeatureScaler(scaler, ramp_end), dt=dt,
@@ -185,7 +187,8 @@ def rollout_losses(policy: DriverPolicy, result: Rollout, batch: Batch,
 
     :return: {'accel': L_a, 'displacement': L_x}, each a scalar.
     """
-    accel_mean, accel_std = policy.accel_mean, policy.accel_std
+    # the policies' registered buffers (nn.Module.__getattr__ types them Tensor | Module)
+    accel_mean, accel_std = cast(torch.Tensor, policy.accel_mean), cast(torch.Tensor, policy.accel_std)
     predicted_a = (result.accel - accel_mean) / accel_std  # (B, F)
     true_a = (batch.accel - accel_mean) / accel_std
     x0 = batch.channels[:, 0, _POSITION][:, None]
@@ -197,7 +200,7 @@ def rollout_losses(policy: DriverPolicy, result: Rollout, batch: Batch,
 
 def sample_score(result: Rollout, batch: Batch, context: LossContext, samples: int) -> torch.Tensor:
     """
-    The configured proper score of K rollouts per window against the data, on standardized targets.
+    Return the configured proper score of K rollouts per window against the data, on standardized targets.
 
     'crps': the fair CRPS of the displacement (by its std at each step) plus that of the speed
     change (by its std at each step), each averaged over windows and steps; 'energy': the energy
@@ -244,4 +247,6 @@ class Objective(nn.Module):
 
     def forward(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
         """:return: {'loss': the total to minimize, and its named components}."""
-        return self.policy.loss(batch, context)
+        # every trainable policy defines loss; DriverPolicy does not declare it, so nn.Module.__getattr__ types it
+        loss = cast(Callable[[Batch, LossContext], dict[str, torch.Tensor]], self.policy.loss)
+        return loss(batch, context)
