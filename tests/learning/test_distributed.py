@@ -21,7 +21,7 @@ def free_loopback_port():
 
 def test_two_gloo_processes_train_one_model_on_loopback(dataset_path, tmp_path):
     out = tmp_path / 'nidm.pt'
-    env = dict(os.environ, MASTER_ADDR='127.0.0.1', GLOO_SOCKET_IFNAME='lo', OMP_NUM_THREADS='1',
+    env = dict(os.environ, MASTER_ADDR='127.0.0.1', GLOO_SOCKET_IFNAME='lo',
                PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get('PYTHONPATH', ''))
     command = [sys.executable, '-m', 'torch.distributed.run', '--nnodes', '1', '--nproc-per-node', '2',
                '--master-addr', '127.0.0.1', '--master-port', str(free_loopback_port()),
