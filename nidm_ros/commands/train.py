@@ -16,6 +16,7 @@ Examples
 --------
   nidm train --model nidm --dataset data/dataset.npz --out models/nidm.pt --epochs 6 --seed 2021
   nidm train --model mlp --epochs 20 --set hidden=64
+  nidm train --model nidm --init models/nidm.pt --epochs 1 --out runs/nidm_finetuned.pt   # fine-tune
 
 """
 
@@ -33,6 +34,7 @@ from nidm_ros.cli import CommandError
 from nidm_ros.configuration import ConfigError, with_overrides
 from nidm_ros.data.dataset import Dataset
 from nidm_ros.learning.batches import WindowData
+from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
 from nidm_ros.learning.objective import RolloutLossConfig
 from nidm_ros.learning.registry import default_config, LEARNED_MODELS
 from nidm_ros.learning.train import train, TrainConfig, TrainingError
@@ -83,6 +85,17 @@ def config_of_arguments(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(**top, rollout_loss=rollout_loss)
 
 
+def _config_of_init(path: str, model_name: str) -> Any:
+    """Return the model configuration of the checkpoint training starts from (--init)."""
+    try:
+        _, info = load_checkpoint(path)
+    except CheckpointError as error:
+        raise CommandError(f'--init: {error}') from None
+    if info.model_name != model_name:
+        raise CommandError(f'--init: {path} holds a {info.model_name!r} model, not {model_name!r}')
+    return info.model_config
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         config = config_of_arguments(args)
@@ -90,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(error)) from None
     dataset = Dataset.load(args.dataset)
     data = WindowData(dataset)
-    model_config = default_config(args.model, dataset.sim_config)
+    model_config = default_config(args.model, dataset.sim_config) if not config.init \
+        else _config_of_init(config.init, args.model)
     if args.overrides:
         try:
             model_config = with_overrides(model_config, args.overrides)

@@ -36,7 +36,7 @@ from torch.nn.parallel import DistributedDataParallel
 from nidm_ros.configuration import ConfigError, from_mapping, Validated
 from nidm_ros.data.dataset import DatasetError
 from nidm_ros.learning.batches import WindowData
-from nidm_ros.learning.checkpoint import save_checkpoint, update_metrics
+from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, update_metrics
 from nidm_ros.learning.nidm import LatentRolloutPolicy
 from nidm_ros.learning.objective import HUBER_ONLY, LossContext, Objective, RolloutLossConfig
 from nidm_ros.learning.registry import build_policy, default_config
@@ -77,6 +77,9 @@ class TrainConfig(Validated):
     calibration (`nidm diagnose`); the rest choose the epoch."""
     rollout_loss: RolloutLossConfig = RolloutLossConfig()
     """The terms of NIDM's and the CVAE's rollout loss (its fields are flags of their own)."""
+    init: str = ''
+    """Start from this checkpoint's weights instead of random ones (fine-tuning; '' trains from scratch).
+    It must hold the same model, with the same configuration, trained on data with the same scaler."""
 
     def validate(self) -> 'TrainConfig':
         if self.epochs < 1 or self.batch_size < 1 or self.val_batch_size < 1:
@@ -197,6 +200,8 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
 
     torch.manual_seed(config.seed)
     policy = build_policy(model_name, model_config, dataset.scaler)
+    if config.init:
+        _start_from(policy, config.init, model_name, model_config, dataset.scaler)
     objective = Objective(policy)
     model = DistributedDataParallel(objective) if world > 1 else objective
     torch.manual_seed(config.seed + 1 + rank)  # latent draws differ between processes
@@ -252,6 +257,21 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
         dist.barrier()
     return TrainResult(checkpoint=out, best_val_loss=best, best_epoch=best_epoch, epochs=epoch_rows,
                        seconds=seconds, steps=step)
+
+
+def _start_from(policy: Any, path: str, model_name: str, model_config: Any, scaler: Any) -> None:
+    """Load a checkpoint's weights into `policy` (TrainingError if it holds another model or other features)."""
+    try:
+        trained, info = load_checkpoint(path)
+    except CheckpointError as error:
+        raise TrainingError(f'init: {error}') from None
+    if info.model_name != model_name or info.model_config != model_config:
+        raise TrainingError(f'init: {path} holds {info.model_name!r} with another configuration than the '
+                            f"{model_name!r} being trained (train it with the checkpoint's own configuration)")
+    theirs, ours = dataclasses.asdict(info.scaler), dataclasses.asdict(scaler)
+    if any(not np.allclose(np.asarray(theirs[k], np.float64), np.asarray(ours[k], np.float64)) for k in ours):
+        raise TrainingError(f"init: {path} was trained on data with another scaler than this dataset's")
+    policy.load_state_dict(trained.state_dict(), strict=True)
 
 
 @dataclass

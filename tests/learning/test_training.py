@@ -186,3 +186,42 @@ def test_train_refuses_empty_truncated_and_all_nan_datasets_with_exit_code_2(dat
         printed = capsys.readouterr()
         assert words in printed.err and 'Traceback' not in printed.err, printed.err
         assert not out.exists() and '->' not in printed.out  # no checkpoint named, none written
+
+
+def test_training_from_a_checkpoint_starts_from_its_weights(dataset, data, tmp_path):
+    first = tmp_path / 'first' / 'mlp.pt'
+    train('mlp', data, first, TrainConfig(epochs=1, batch_size=128, max_steps=5, seed=4),
+          tiny_config('mlp', dataset), progress=False)
+    tuned = tmp_path / 'tuned' / 'mlp.pt'  # a learning rate far too small to move a weight: the start stays
+    train('mlp', data, tuned, TrainConfig(epochs=1, batch_size=128, max_steps=2, seed=9, learning_rate=1e-30,
+                                          init=str(first)),
+          tiny_config('mlp', dataset), progress=False)
+    start, after = (torch.load(p, weights_only=True)['state_dict'] for p in (first, tuned))
+    assert all(torch.allclose(start[k], after[k]) for k in start)
+    scratch = tmp_path / 'scratch' / 'mlp.pt'  # the same run without init: other weights
+    train('mlp', data, scratch, TrainConfig(epochs=1, batch_size=128, max_steps=2, seed=9, learning_rate=1e-30),
+          tiny_config('mlp', dataset), progress=False)
+    other = torch.load(scratch, weights_only=True)['state_dict']
+    assert not all(torch.allclose(start[k], other[k]) for k in start)
+    assert load_checkpoint(tuned)[1].train_config['init'] == str(first)
+
+
+def test_train_command_fine_tunes_with_the_checkpoints_configuration_and_refuses_another_model(
+        dataset_path, tmp_path, capsys):
+    first = tmp_path / 'mlp.pt'
+    assert main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(first), '--epochs', '1',
+                 '--max-steps', '2', '--set', 'hidden=8', '--no-progress']) == 0
+    tuned = tmp_path / 'tuned.pt'  # no --set: the configuration comes from the checkpoint
+    assert main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(tuned), '--epochs', '1',
+                 '--max-steps', '2', '--init', str(first), '--no-progress']) == 0
+    assert load_checkpoint(tuned)[1].model_config.hidden == 8
+    capsys.readouterr()
+    assert main(['train', '--model', 'lstm', '--dataset', str(dataset_path), '--out', str(tmp_path / 'x.pt'),
+                 '--init', str(first), '--no-progress']) == 2
+    assert main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(tmp_path / 'x.pt'),
+                 '--init', str(first), '--set', 'hidden=16', '--no-progress']) == 2
+    assert main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(tmp_path / 'x.pt'),
+                 '--init', str(tmp_path / 'none.pt'), '--no-progress']) == 2
+    err = capsys.readouterr().err
+    assert "holds a 'mlp' model" in err and 'another configuration' in err and 'none.pt' in err
+    assert not (tmp_path / 'x.pt').exists() and len(err.strip().splitlines()) == 3
