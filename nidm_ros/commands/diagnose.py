@@ -45,10 +45,9 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     data = WindowData(Dataset.load(args.dataset))
     results: dict[str, Any] = {}
+    windows = diagnosis_windows(data, args.checkpoints, args.split, args.windows, args.seed)
+    print(f'{len(windows)} {args.split} windows × {args.samples} prior samples, other vehicles from the data')
     for path in args.checkpoints:
-        windows = diagnosis_windows(data, path, args.split, args.windows, args.seed)
-        if not results:
-            print(f'{len(windows)} {args.split} windows × {args.samples} prior samples, other vehicles from the data')
         results[str(path)] = out = diagnose(path, data, windows, args.samples, args.seed)
         _print(path, out)
     if args.json:

@@ -133,19 +133,29 @@ def diagnose(path: Path, data: WindowData, windows: torch.Tensor, samples: int, 
     return out
 
 
-def diagnosis_windows(data: WindowData, checkpoint: Path, split: str, count: int, seed: int) -> torch.Tensor:
+def diagnosis_windows(data: WindowData, checkpoints: list[Path], split: str, count: int, seed: int) -> torch.Tensor:
     """
-    Return random windows of a validation split.
+    Return random windows of a validation split, the same for every checkpoint so that their figures compare.
 
-    `count` random windows (fixed seed) of a validation split: 'calibration' (the episodes the
-    checkpoint's training held out of its validation loss), 'selection' (the rest) or 'validation' (all).
+    `count` random windows (fixed seed) of a validation split: 'calibration' (the episodes a
+    training held out of its validation loss), 'selection' (the rest) or 'validation' (all). The
+    split is that of the checkpoints that hold episodes out; checkpoints that held none out (trained
+    before the split existed) are scored on the same windows, which their validation loss saw (it
+    chose their epoch and nothing else).
     """
-    _, info = load_checkpoint(checkpoint)
-    trained = TrainConfig.of_mapping(info.train_config)  # older checkpoints: today's default split
-    selection, calibration = data.validation_split(trained.calibration_holdout, trained.seed)
+    splits = set()
+    for checkpoint in checkpoints:
+        _, info = load_checkpoint(checkpoint)
+        trained = TrainConfig.of_mapping(info.train_config)  # older checkpoints: no held-out episodes
+        if trained.calibration_holdout > 0:
+            splits.add((trained.calibration_holdout, trained.seed))
+    if len(splits) > 1:
+        raise InputError('the checkpoints hold different validation episodes out '
+                         f'(calibration_holdout, seed: {sorted(splits)}); diagnose them apart')
+    if not splits and split != 'validation':
+        raise InputError(f'{", ".join(str(c) for c in checkpoints)}: no training held validation episodes out '
+                         '(calibration_holdout 0); use --split validation')
+    selection, calibration = data.validation_split(*splits.pop()) if splits else (data.val_index, data.val_index[:0])
     index = {'calibration': calibration, 'selection': selection, 'validation': data.val_index}[split]
-    if len(index) == 0:
-        raise InputError(f'{checkpoint}: its training held no validation episodes out (calibration_holdout 0); '
-                         'use --split validation')
     order = torch.randperm(len(index), generator=torch.Generator().manual_seed(seed))
     return index[order[:count]]

@@ -68,6 +68,13 @@ def test_the_diagnose_command_reports_calibration_on_the_held_out_windows(datase
     train('nidm', data, held_out, TrainConfig(epochs=1, max_steps=1, batch_size=16, calibration_holdout=0.0),
           tiny_config('nidm', dataset), progress=False)
     assert nidm(['diagnose', str(held_out), '--dataset', str(dataset_path)]) == 2
-    assert 'held no validation episodes out' in capsys.readouterr().err
+    assert 'no training held validation episodes out' in capsys.readouterr().err
+    # beside one that held episodes out, it is scored on that one's windows: the rows compare
+    both = tmp_path / 'both.json'
+    assert nidm(['diagnose', str(out), str(held_out), '--dataset', str(dataset_path), '--windows', '50', '--samples',
+                 '4', '--json', str(both)]) == 0
+    assert capsys.readouterr().out.count('50 calibration windows') == 1
+    scored = json.loads(both.read_text())
+    assert scored[str(out)] == result and set(scored) == {str(out), str(held_out)}
     assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--samples', '0']) == 2
     assert nidm(['diagnose', str(tmp_path / 'none.pt'), '--dataset', str(dataset_path)]) == 2
