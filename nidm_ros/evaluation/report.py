@@ -97,7 +97,7 @@ def intro(results: dict, command: str) -> list[str]:
         'KS), exact Clopper–Pearson intervals for collision rates. An ordering of two models is *significant* when '
         'the 95 % interval of the paired difference (the same drivers, the same resamples) excludes 0; two '
         "collision counts are compared with Fisher's exact test, which treats rollouts as independent (collisions "
-        "of one driver's traces are not, so read it as optimiztic).",
+        "of one driver's traces are not, so read it as optimistic).",
         '',
         "**Physics.** Every vehicle, whoever drives it, brakes at most at 9 m/s² (SUMO's emergency deceleration); "
         'a car that cannot stop in time collides. A collision is an overlap of two 5 m × 2 m footprints, or a ramp '
