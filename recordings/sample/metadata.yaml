@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 3989377696
+    nanoseconds: 4036386546
   starting_time:
-    nanoseconds_since_epoch: 1797370529478438857
-  message_count: 1197
+    nanoseconds_since_epoch: 1797904755482861694
+  message_count: 1201
   topics_with_message_count:
   - topic_metadata:
       name: /nidm/scene
@@ -52,6 +52,28 @@ rosbag2_bagfile_information:
       type_description_hash: RIHS01_116ac2223fb051d3b811be3401de715489b62fbfec0ba7a2cc782aaa5c29f4c2
     message_count: 400
   - topic_metadata:
+      name: /nidm/world
+      type: std_msgs/msg/String
+      serialization_format: cdr
+      offered_qos_profiles:
+      - history: keep_last
+        depth: 1
+        reliability: reliable
+        durability: transient_local
+        deadline:
+          sec: 0
+          nsec: 0
+        lifespan:
+          sec: 0
+          nsec: 0
+        liveliness: system_default
+        liveliness_lease_duration:
+          sec: 0
+          nsec: 0
+        avoid_ros_namespace_conventions: false
+      type_description_hash: RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18
+    message_count: 1
+  - topic_metadata:
       name: /nidm/predictions
       type: nidm_msgs/msg/PredictionArray
       serialization_format: cdr
@@ -72,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 0
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_61ebe59e2baa0db94fe7b5b18bd79e6e5b2f26685f5428ec7dd0e37bd014b8a3
-    message_count: 397
+    message_count: 400
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -80,10 +102,12 @@ rosbag2_bagfile_information:
   files:
   - path: sample_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797370529478438857
+      nanoseconds_since_epoch: 1797904755482861694
     duration:
-      nanoseconds: 3989377696
-    message_count: 1197
+      nanoseconds: 4036386546
+    message_count: 1201
   custom_data:
     recorded_by: nidm_ros evaluator
+    world: builtin
+    world_description: '{"world": "builtin", "road": {"main_length": 500.0, "ramp_start": 200.0, "ramp_end": 300.0, "lane_width": 3.75, "dt": 0.1}}'
   ros_distro: jazzy
