@@ -95,8 +95,9 @@ def torch_flops(policy, run) -> int:
 def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, repeats: int) -> dict:
     """p50/p90/p99 of predict() over the timed scenes, and the FLOPs of one prediction (torch and the step network)."""
     from nidm_ros.prediction import joint
+    largest = max(len(scene.vehicles) for scene in scenes)  # the cap must hold the scene, and K x H x cap fit a message
     core = ScenePredictor(policy, info.scaler, info.sim_config, HISTORY,
-                          PredictorConfig(samples=samples, horizon_steps=50, fused=compiled, max_vehicles=256))
+                          PredictorConfig(samples=samples, horizon_steps=50, fused=compiled, max_vehicles=largest))
     for scene in scenes[:HISTORY]:
         core.update(scene)
     core.predict()  # the first prediction loads the kernels
