@@ -5,7 +5,7 @@ The latency is measured at 10 Hz next to a CPU-heavy neighbour; the rate is the 
 
 Run (after bash scripts/setup.sh, which installs the code it measures; in a shell where
 `. scripts/env.sh` was sourced, or with .venv/bin/python):
-  python bench/bench_ros_latency.py [--model nidm] [--vehicles 6] [--count 100] [--no-fused] [--json]
+  python bench/bench_ros_latency.py [--model nidm] [--vehicles 6] [--count 100] [--no-fused] [--json [PATH]]
 
 Starts the predictor as the README does, `ros2 run nidm_ros predictor` (the shipped model, K = 20
 samples, 5 s horizon by default), with no OMP_NUM_THREADS or any other variable a user would not
@@ -221,7 +221,8 @@ def main() -> int:
     parser.add_argument('--rate-seconds', type=float, default=4.0, help='seconds per rate in the rate phase')
     parser.add_argument('--no-fused', action='store_true',
                         help='run the node with fused:=false (the generic joint_rollout), the baseline')
-    parser.add_argument('--json', action='store_true')
+    parser.add_argument('--json', nargs='?', const='-', default=None, metavar='PATH',
+                        help='write the figures as JSON to PATH (alone: print them instead of the text)')
     args = parser.parse_args()
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -354,9 +355,13 @@ def main() -> int:
             predictor.kill()
         log.close()
 
-    if args.json:
+    if args.json == '-':
         print(json.dumps(results, indent=1))
         return 0
+    if args.json:
+        import common
+        common.write_json(args.json, {**results, 'vehicles': args.vehicles, 'samples': args.samples,
+                                      'model': args.model, 'machine': common.machine(peak=False)})
     lat, core_ms, node_ms = results['latency_ms'], results['core_predict_ms'], results['node_compute_time_ms']
     print(f'predictor {checkpoint.name}: {args.vehicles} vehicles x {args.samples} samples x '
           f'{args.horizon_steps * 0.1:g} s, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}')

@@ -1,7 +1,7 @@
 """
 docs/performance.md and docs/figures/performance.png from the benchmarks' JSON figures.
 
-Run every benchmark into runs/bench/ and write the page (about 15 minutes on 2 cores):
+Run every benchmark into runs/bench/ and write the page (about 20 minutes on 2 cores):
   .venv/bin/python bench/performance.py --run
 or only write the page from JSON files measured before:
   .venv/bin/python bench/performance.py
@@ -26,6 +26,7 @@ BENCHES = {
     'evaluation': ['bench/bench_evaluation.py'],
     'training': ['bench/bench_training.py'],
     'ros_latency': ['bench/bench_ros_latency.py'],
+    'ros_latency_50': ['bench/bench_ros_latency.py', '--vehicles', '50'],
 }
 FOLDER = common.ROOT / 'runs' / 'bench'
 
@@ -103,9 +104,22 @@ def training_section(f: dict) -> list[str]:
             *_table(['torch threads', 'batch', 'windows/s', 'share of the matmul peak'], rows)]
 
 
-def ros_section(f: dict) -> list[str]:
-    return ['## Over DDS', '', '`.venv/bin/python bench/bench_ros_latency.py` — see its output for the figures:', '',
-            '```', json.dumps({k: v for k, v in f.items() if k != 'machine'}, indent=1)[:3000], '```', '']
+def ros_section(figures: dict) -> list[str]:
+    """End to end over DDS against the vehicles in the scene (one bench_ros_latency run per size)."""
+    rows = []
+    for f in figures:
+        lat, node, core = f['latency_ms'], f['node_compute_time_ms'], f['core_predict_ms']
+        over = f['overload']
+        rows.append([f'{f["vehicles"]} x {f["samples"]}', f'{lat["p50"]:.1f} / {lat["p99"]:.1f}',
+                     f'{node["p50"]:.1f} / {node["p99"]:.1f}', f'{core["p50"]:.1f}',
+                     f'{f["max_rate_without_drops_hz"]:g}', f'{over["latency_ms_p99"]:.1f}',
+                     f'{over["rss_mib_before"]:.0f} → {over["rss_mib_after"]:.0f}'])
+    model = figures[0].get('model', 'nidm')
+    return ['## Over DDS', '', f'`.venv/bin/python bench/bench_ros_latency.py [--vehicles 50]` — the predictor node '
+            f'({model}) started as `ros2 run` starts it, scenes published over DDS on localhost, latency from '
+            'publishing a scene to receiving its prediction [ms]:', '',
+            *_table(['vehicles x samples', 'latency p50 / p99', 'node compute p50 / p99', 'core predict p50',
+                     'highest rate without drops [Hz]', 'p99 at 10x overload', 'RSS under overload [MiB]'], rows)]
 
 
 def figure(figures: dict, path: Path) -> Path | None:
@@ -159,10 +173,13 @@ def main() -> None:
              f'{machine.get("matmul_peak_gflops_1_thread", "?")} GFLOP/s. Timings move with the load of a shared '
              'machine; the ratios to a baseline measured in the same run move less.', '']
     sections = {'simulator': simulator_section, 'inference': inference_section, 'evaluation': evaluation_section,
-                'training': training_section, 'ros_latency': ros_section}
+                'training': training_section}
     for name, section in sections.items():
         if name in figures:
             lines += section(figures[name])
+    over_dds = [figures[name] for name in ('ros_latency', 'ros_latency_50') if name in figures]
+    if over_dds:
+        lines += ros_section(over_dds)
     path = figure(figures, args.out.parent / 'figures' / 'performance.png')
     if path:
         lines += ['![performance](figures/performance.png)', '']
