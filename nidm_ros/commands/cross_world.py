@@ -9,7 +9,7 @@ are the fields of nidm_ros.sumo.cross_world.CrossWorldConfig.
 
 Examples
 --------
-  nidm cross-world                                     # the default run: one seed (about 20 min on 2 cores)
+  nidm cross-world                                     # the default run: one seed (about 4 min on 2 quiet cores)
   nidm cross-world --seeds 7 11 23 31 43               # the five seeds of nidm evaluate (five times as long)
   nidm cross-world --models nidm cvae --trajectories 20 --samples 2 --out runs/sumo/results_sumo.md
 

@@ -47,9 +47,9 @@ RUNS = {'sumo_trained': 'SUMO-trained models in SUMO', 'transfer': 'built-in-tra
 """The three runs of a cross-world evaluation."""
 SUMO_SEEDS = (7,)
 """SUMO's evaluation seeds by default: the first of DEFAULT_SEEDS only (210 drivers × 10 traces = 2100 rollouts
-per model, the paper's count), so that the run fits about 20 min on 2 cores. SUMO steps one trace at a time with
-the policy in torch: about 200 CPU seconds per (model, seed) against well under 1 s in the built-in world
-(bench/bench_sumo_closed_loop.py), and a run has 12 SUMO jobs per seed. `--seeds` runs more."""
+per model, the paper's count): 3.9 min on 2 quiet cores, about 20 min on a heavily loaded machine. SUMO steps one
+trace at a time with the policy in torch: minutes of CPU per (model, seed) under load against well under 1 s in the
+built-in world (bench/bench_sumo_closed_loop.py), and a run has 12 SUMO jobs per seed. `--seeds` runs more."""
 
 
 @dataclass(frozen=True)

@@ -175,8 +175,8 @@ def intro(result: dict, command: str) -> list[str]:
             f'(training: {result["training_seed"]}), {sumo["trajectories"]} drivers per seed, {sumo["samples"]} '
             'traces each, with the intervals of [results.md](results.md) (bootstrap over drivers, Clopper–Pearson '
             'for collisions). SUMO steps one trace at a time (libsumo holds one simulation per process), so a '
-            '(model, seed) costs minutes, not seconds; the default run uses fewer seeds than `nidm evaluate` to fit '
-            'about 20 min on 2 cores (timing below; `--seeds` runs more).', '',
+            '(model, seed) costs minutes, not seconds; the default run uses fewer seeds than `nidm evaluate`: '
+            'one (timing below; `--seeds` runs more).', '',
             '**The built-in column** ' + (f'comes from `{source}`.' if source else 'was run here, with the same seeds '
                                           'and sizes (the stored results.json did not hold them).'), '']
 
