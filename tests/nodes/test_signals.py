@@ -8,6 +8,7 @@ import signal
 import time
 
 import pytest
+from rclpy.duration import Duration
 
 from nidm_ros.mcap_io import BagReader
 from nidm_ros.nodes import topics
@@ -29,7 +30,9 @@ def publish_scenes(probe, evaluator, scenes):
         truth_publisher.publish(GroundTruth(header=scene.header, episode=i // (COUNT // 2), step=i % (COUNT // 2)))
         if i % 50 == 0:
             probe.spin_for(0.01)
-    probe.spin_for(1.0)  # reliable delivery of the last ones
+    for publisher in (scene_publisher, truth_publisher):  # the evaluator's reader acknowledged every one ...
+        assert publisher.wait_for_all_acked(Duration(seconds=60)), 'the evaluator did not acknowledge every message'
+    probe.spin_for(1.0)  # ... and its node takes them from there
     assert evaluator.running(), evaluator.output
 
 
@@ -45,6 +48,7 @@ def test_every_received_message_is_in_the_closed_bag(tmp_path, start_node, probe
     probe.spin_until(lambda: other.get_subscription_count() > 0, timeout=30, what='the evaluator finding the topic')
     for step in range(5):
         other.publish(PredictionArray(model_name='cvae', model_version=str(step)))
+    assert other.wait_for_all_acked(Duration(seconds=60))
     scenes = simulator_scenes(episodes=2, steps=COUNT // 2)
     publish_scenes(probe, evaluator, scenes)
     assert evaluator.stop(sig) == 0, evaluator.output
