@@ -40,6 +40,7 @@ import subprocess
 import sys
 import time
 
+import common
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -359,7 +360,6 @@ def main() -> int:
         print(json.dumps(results, indent=1))
         return 0
     if args.json:
-        import common
         common.write_json(args.json, {**results, 'vehicles': args.vehicles, 'samples': args.samples,
                                       'model': args.model, 'machine': common.machine(peak=False)})
     lat, core_ms, node_ms = results['latency_ms'], results['core_predict_ms'], results['node_compute_time_ms']

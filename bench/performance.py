@@ -56,6 +56,8 @@ def simulator_section(f: dict) -> list[str]:
               f'{r["sumo"]:,.0f}' if r.get('sumo') else '–',
               f'{r["single_episode"] / r["sumo"]:.2f}x' if r.get('sumo') else '–'] for n, r in f['vehicles'].items()]
     single = f['episodes']['1']['step']
+    batched = [r for n, r in f['episodes'].items() if int(n) >= 10]
+    batched_loop, batched_step = (max(r[key] for r in batched) for key in ('episode_loop', 'step'))
     return ['## Simulator', '', f'`.venv/bin/python bench/bench_simulator.py` — vehicle-steps per second on one core; '
             f'the per-vehicle Python reference step runs at {ref:,.0f}' +
             (f", libsumo's `simulationStep` on the 7-vehicle ramp at {sumo7:,.0f}" if sumo7 else '') + '.', '',
@@ -65,7 +67,8 @@ def simulator_section(f: dict) -> list[str]:
                      'ours / SUMO'], sizes),
             f'Targets: one episode ≥ 500,000 (measured {single:,.0f}' +
             (f", {single / sumo7:.2f}x SUMO's ramp" if sumo7 else '') +
-            f'); batched ≥ 5,000,000 (best {max(r["episode_loop"] for r in f["episodes"].values()):,.0f}); '
+            f'); batched ≥ 5,000,000 (best over 10 or more episodes: compiled loop {batched_loop:,.0f}, '
+            f'`step()` {batched_step:,.0f}); '
             f'default dataset ≤ 1 s (measured {f["dataset_s"]:.2f} s). The simulator is no matmul: by an estimate of '
             f'its arithmetic it reaches {100 * f["peak_share_batched"]:.1f} % of the matmul peak.', '']
 
