@@ -32,6 +32,7 @@ from nidm_ros.evaluation.closed_loop import ProtocolConfig, run_closed_loop, sel
 from nidm_ros.evaluation.intervals import BootstrapConfig
 from nidm_ros.evaluation.scenarios import scenario_config, SCENARIOS
 from nidm_ros.evaluation.service_protocol import run_service_protocol, ServiceProtocolConfig
+from nidm_ros.prediction.service import MERGER_DRIVERS, PredictorConfig
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.worlds import check_world
 
@@ -44,7 +45,7 @@ TRAINING_SEED = 2021
 PROTOCOLS = {
     'closed_loop': "the paper's closed loop, the merger reacting (ours)",
     'replay': "the paper's closed loop, the merger replaying its true accelerations (the authors')",
-    'service': 'the service: ScenePredictor fed scene by scene, mid-range merger, constant-speed lead',
+    'service': 'the service: ScenePredictor fed scene by scene, assumed merger driver, constant-speed lead',
     'service_true_merge': 'the service with the merger merging when it truly did (an oracle)',
     'service_true_merger': "the service with the merger's true driver and merge time (oracles)",
 }
@@ -81,6 +82,8 @@ class EvaluationConfig(Validated):
     """Episodes per seed in the service protocol."""
     service_stride: int = 10
     """Steps between the service's predictions (it predicts from 3 s to 15 s)."""
+    service_merger: str = PredictorConfig.merger_driver
+    """The service's assumed on-ramp driver (the predictor's merger_driver): 'mid_range' or 'prior'."""
     resamples: int = 2000
     """Bootstrap resamples of the drivers."""
     workers: int = 2
@@ -98,6 +101,8 @@ class EvaluationConfig(Validated):
         if bad or not self.scenarios or not self.protocols:
             raise ConfigError(f'unknown scenario(s) or protocol(s) {bad}; scenarios: {", ".join(SCENARIOS)}; '
                               f'protocols: {", ".join(PROTOCOLS)}')
+        if self.service_merger not in MERGER_DRIVERS:
+            raise ConfigError(f"service_merger must be one of {', '.join(MERGER_DRIVERS)}, got {self.service_merger!r}")
         if self.trajectories < 2 or self.samples < 2 or self.horizon_steps < 100 or self.workers < 1:
             raise ConfigError('need trajectories >= 2, samples >= 2 (the calibration needs two), '
                               'horizon_steps >= 100 (the 10 s horizon) and workers >= 1')
@@ -180,7 +185,7 @@ def run_job(config: EvaluationConfig, job: Job) -> tuple[Job, summary.DriverTota
             world=config.world, seed=job.seed, episodes=config.service_episodes, stride=config.service_stride,
             samples=config.samples,
             merge_decision='truth' if job.protocol in SERVICE_ABLATIONS else 'predicted',
-            merger='truth' if job.protocol == 'service_true_merger' else 'mid_range')
+            merger='truth' if job.protocol == 'service_true_merger' else config.service_merger)
         policy, info = load_model(config, job.model)
         history = int((info.dataset or {}).get('config', {}).get('history_steps', 30))
         rollouts = run_service_protocol(policy, info.scaler, info.sim_config, history, world, service)

@@ -24,6 +24,9 @@ COLORS = {'mlp': '#8c564b', 'lstm': '#9467bd', 'latent_mlp': '#e377c2', 'cvae': 
 UNITS = {'desired_speed': 'm/s', 'time_headway': 's', 'min_gap': 'm', 'max_accel': 'm/s²', 'max_decel': 'm/s²'}
 HEADLINE = 'closed_loop/default'
 SERVICE = 'service/default'
+MERGER_TEXT = {'mid_range': 'a mid-range driver in every sample',
+               'prior': "a driver drawn from the world's prior in each sample"}
+"""The service's assumed merger driver (EvaluationConfig.service_merger), in words."""
 ORDER = ('mlp', 'lstm', 'latent_mlp', 'cvae', 'nidm', 'idm_filter', 'simulator')
 
 
@@ -362,12 +365,13 @@ def service_section(results: dict) -> list[str]:
             cells.append(fmt(at(group[m]['pooled']['rwse_position'], 49)) if m in group else '–')
         rows.append(cells)
     text = service_verdict(results)
+    merger = MERGER_TEXT.get(results['config'].get('service_merger', 'mid_range'), 'an assumed one')
     return ['## The service protocol: what a planner gets', '',
             f'One `ScenePredictor` per episode ({results["config"]["service_episodes"]} episodes per seed) is fed the '
             f'episode scene by scene and predicts every vehicle every {results["config"]["service_stride"] / 10:g} s '
             'from 3 s to 15 s; scored are the vehicles the model predicts (the main-road followers, and the ramp '
             "car once merged), each against its true future. The service knows neither the lead's future (it "
-            "keeps its speed) nor the merger's driver (a mid-range one decides when it merges). Position RWSE at "
+            "keeps its speed) nor the merger's driver (" + merger + ' decides when it merges). Position RWSE at '
             '5 s [m], overall, for predictions made while a merge is still to come and after it, and with oracles '
             "that remove the service's assumptions one by one:", '',
             *table(['model', 'service', 'merge to come', 'after the merge', 'true merge time', 'true merger and time'],
@@ -392,8 +396,8 @@ def service_verdict(results: dict) -> list[str]:
         lines.append('The merge time is what the service gets wrong: given the true merge time, the ordering of the '
                      "paper's protocol returns. NIDM follows a merger it expects to yield to and commits to it (its "
                      'attention switches, it brakes); when the predicted merger merges at the wrong time, that '
-                     "commitment costs more than the CVAE's hedged average response. The mid-range merger of every "
-                     "sample is the service's weakest assumption (`merger_driver: prior` draws it per sample).")
+                     "commitment costs more than the CVAE's hedged average response. The assumed merger is the "
+                     "service's weakest assumption.")
     return lines
 
 

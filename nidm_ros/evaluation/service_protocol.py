@@ -14,7 +14,7 @@ vehicle), whose predictions at different times are far from independent.
 
 Three oracles say what the service's assumptions cost (none is available to a real service):
 `lead='truth'` lets the frontmost car replay its true future instead of keeping its speed,
-`merger='truth'` gives the on-ramp car its true driver instead of a mid-range one, and
+`merger='truth'` gives the on-ramp car its true driver instead of the assumed one, and
 `merge_decision='truth'` makes it merge when it truly did (the paper's protocol replays that).
 """
 
@@ -27,14 +27,16 @@ from numpy.typing import NDArray
 import torch
 
 from nidm_ros.prediction.scene import Scene, VehicleObservation
-from nidm_ros.prediction.service import METHOD_MODEL, predict_prepared, PredictorConfig, ScenePredictor
+from nidm_ros.prediction.service import (MERGER_DRIVERS, METHOD_MODEL, predict_prepared, PredictorConfig,
+                                         ScenePredictor)
 from nidm_ros.sim.config import ConfigError, IDM_PARAMETERS, SimConfig
 from nidm_ros.sim.episodes import EpisodeLog
 from nidm_ros.sim.world import footprints_overlap, MERGED
 from nidm_ros.worlds import simulate
 
 LEAD_MODES = ('constant_speed', 'truth')
-MERGER_MODES = ('mid_range', 'truth')
+MERGER_MODES = MERGER_DRIVERS + ('truth',)
+"""The on-ramp car's driver: one of the predictor's merger_driver assumptions, or the truth (an oracle)."""
 MERGE_DECISION_MODES = ('predicted', 'truth')
 
 
@@ -60,8 +62,9 @@ class ServiceProtocolConfig:
     """H, predicted steps (5 s)."""
     lead: str = 'constant_speed'
     """The frontmost car: 'constant_speed' (the service's assumption) or 'truth' (an oracle)."""
-    merger: str = 'mid_range'
-    """The on-ramp car's driver: 'mid_range' (the service's assumption) or 'truth' (an oracle)."""
+    merger: str = PredictorConfig.merger_driver
+    """The on-ramp car's driver: the predictor's `merger_driver` assumption ('mid_range' or 'prior', the
+    predictor's default unless told) or 'truth' (an oracle)."""
     merge_decision: str = 'predicted'
     """When the on-ramp car merges: 'predicted' (its driver decides in the predicted world) or 'truth'
     (when it truly did: an oracle)."""
@@ -144,7 +147,8 @@ def run_service_protocol(policy, scaler, model_config: SimConfig, history_steps:
     steps = list(protocol.prediction_steps)
     truth = simulate(protocol.world, world, protocol.seed, protocol.episodes, steps=steps[-1] + h + 1)
     dt = world.road.dt
-    config = PredictorConfig(samples=k, horizon_steps=h, max_vehicles=max(64, world.scenario.max_vehicles))
+    config = PredictorConfig(samples=k, horizon_steps=h, max_vehicles=max(64, world.scenario.max_vehicles),
+                             merger_driver='mid_range' if protocol.merger == 'truth' else protocol.merger)
     predictors = [ScenePredictor(policy, scaler, model_config, history_steps, config)
                   for _ in range(protocol.episodes)]
     generator = torch.Generator().manual_seed(generator_seed)

@@ -12,7 +12,8 @@ Who is predicted how:
   constant speed;
 - an on-ramp or merging vehicle: its MergePlan when the planner sent one for it (its speed
   profile is followed, and a plan whose lateral position rises starts the merge), otherwise the
-  simulator's IDM/MOBIL driver with mid-range (ψ = 0.5) parameters, reacting to the predicted cars.
+  simulator's IDM/MOBIL driver, reacting to the predicted cars, its parameters drawn from the world's
+  prior per sample (`merger_driver`), so that the samples span the merge times.
 """
 
 from __future__ import annotations
@@ -86,10 +87,10 @@ class PredictorConfig(Validated):
     """Vehicles beyond this many in one scene are rejected (nearest to the ramp's end kept): 1 to 256."""
     seed: int = 0
     """Seed of the latent samples, >= 0 (each prediction reseeds with seed + the scene's step count)."""
-    merger_driver: str = 'mid_range'
-    """The driver of an on-ramp or merging vehicle without a plan: 'mid_range' (ψ = 0.5 parameters in
-    every sample) or 'prior' (each sample draws the driver from the world's prior, so the samples
-    span the merge times a planner must expect)."""
+    merger_driver: str = 'prior'
+    """The driver of an on-ramp or merging vehicle without a plan: 'prior' (each sample draws the driver
+    from the world's prior, so the samples span the merge times a planner must expect) or 'mid_range'
+    (ψ = 0.5 parameters in every sample)."""
     fused: bool = True
     """Run the joint rollout as one compiled loop where the model exports its step (NIDM, CVAE, MLP,
     Latent-MLP; nidm_ros.prediction.kernel); false: the model's `act` in torch at every step."""
