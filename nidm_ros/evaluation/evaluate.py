@@ -22,7 +22,7 @@ import os
 from pathlib import Path
 import platform
 import time
-from typing import Any, Callable
+from typing import Any, Callable, cast
 
 import numpy as np
 
@@ -84,6 +84,9 @@ class EvaluationConfig(Validated):
     """Steps between the service's predictions (it predicts from 3 s to 15 s)."""
     service_merger: str = PredictorConfig.merger_driver
     """The service's assumed on-ramp driver (the predictor's merger_driver): 'mid_range' or 'prior'."""
+    prior_temperature: float = 0.0
+    """τ for the latent models (NIDM, CVAE): their prior's test-time spread factor; 0 keeps each
+    checkpoint's own (for a validation sweep: never choose it on the evaluation seeds)."""
     resamples: int = 2000
     """Bootstrap resamples of the drivers."""
     workers: int = 2
@@ -101,6 +104,9 @@ class EvaluationConfig(Validated):
         if bad or not self.scenarios or not self.protocols:
             raise ConfigError(f'unknown scenario(s) or protocol(s) {bad}; scenarios: {", ".join(SCENARIOS)}; '
                               f'protocols: {", ".join(PROTOCOLS)}')
+        if self.prior_temperature < 0.0:
+            raise ConfigError(f"prior_temperature must be > 0 (or 0: each checkpoint's own), "
+                              f'got {self.prior_temperature}')
         if self.service_merger not in MERGER_DRIVERS:
             raise ConfigError(f"service_merger must be one of {', '.join(MERGER_DRIVERS)}, got {self.service_merger!r}")
         if self.trajectories < 2 or self.samples < 2 or self.horizon_steps < 100 or self.workers < 1:
@@ -147,11 +153,16 @@ def load_model(config: EvaluationConfig, name: str):
     """Return the (policy, checkpoint info) of <checkpoints>/<name>.pt, loaded once per process."""
     from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
     path = Path(config.checkpoints) / f'{name}.pt'
-    if str(path) not in _MODELS:
+    key = f'{path} {config.prior_temperature}'
+    if key not in _MODELS:
         if not path.is_file():
             raise CheckpointError(f'no checkpoint {path}; train it with `nidm train --model {name}`')
-        _MODELS[str(path)] = load_checkpoint(path)
-    return _MODELS[str(path)]
+        policy, info = load_checkpoint(path)
+        if config.prior_temperature and hasattr(policy.config, 'prior_temperature'):
+            policy.config = dataclasses.replace(cast(Any, policy.config), prior_temperature=config.prior_temperature)
+            info = dataclasses.replace(info, model_config=policy.config)
+        _MODELS[key] = policy, info
+    return _MODELS[key]
 
 
 def world_of(config: EvaluationConfig, scenario: str) -> SimConfig:

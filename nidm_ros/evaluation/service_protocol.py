@@ -27,8 +27,7 @@ from numpy.typing import NDArray
 import torch
 
 from nidm_ros.prediction.scene import Scene, VehicleObservation
-from nidm_ros.prediction.service import (MERGER_DRIVERS, METHOD_MODEL, predict_prepared, PredictorConfig,
-                                         ScenePredictor)
+from nidm_ros.prediction.service import MERGER_DRIVERS, METHOD_MODEL, predict_prepared, PredictorConfig, ScenePredictor
 from nidm_ros.sim.config import ConfigError, IDM_PARAMETERS, SimConfig
 from nidm_ros.sim.episodes import EpisodeLog
 from nidm_ros.sim.world import footprints_overlap, MERGED

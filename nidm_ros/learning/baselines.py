@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from nidm_ros.configuration import ConfigError
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import N_FEATURES
 from nidm_ros.learning.batches import Batch
@@ -104,6 +105,12 @@ class CVAEConfig:
     """β, as for NIDM (the same training recipe for both)."""
     prior_rollout_fraction: float = 0.5
     """As for NIDM: validation prior rollouts 0.035 against 0.051 without, 0.070 at the paper's β = 0.02."""
+    prior_temperature: float = 1.0
+    """τ, as for NIDM: the factor on the prior's standard deviations when Z is drawn at test time."""
+
+    def __post_init__(self) -> None:
+        if not self.prior_temperature > 0.0:
+            raise ConfigError(f'cvae: prior_temperature must be > 0, got {self.prior_temperature}')
 
 
 # ----------------------------------------------------------------------------------------------

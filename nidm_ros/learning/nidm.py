@@ -24,12 +24,14 @@ concatenation.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 from typing import Any, cast, NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
 
+from nidm_ros.configuration import ConfigError
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import CH, N_FEATURES
 from nidm_ros.learning.batches import Batch
@@ -98,6 +100,14 @@ class NIDMConfig:
     """The IDM layer's symmetric output clip [m/s²]."""
     mask_merger_behind: bool = True
     """Also mask the merger when its centre is not ahead of the ego's (it cannot be followed)."""
+    prior_temperature: float = 1.0
+    """τ, the factor on the prior's standard deviations when Z is drawn at test time (`begin` without a
+    future): a calibration of the sampled spread chosen on validation episodes, never on the
+    evaluation seeds (models/README.md); training draws from the prior as it is."""
+
+    def __post_init__(self) -> None:
+        if not self.prior_temperature > 0.0:
+            raise ConfigError(f'nidm: prior_temperature must be > 0, got {self.prior_temperature}')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -255,6 +265,9 @@ class LatentRolloutPolicy(DriverPolicy):
               generator: torch.Generator | None = None, channels: torch.Tensor | None = None) -> Any:
         h_x, prior, posterior = self.encoder(history, future)
         belief = prior if posterior is None else posterior
+        temperature = float(getattr(self.config, 'prior_temperature', 1.0))
+        if posterior is None and temperature != 1.0:
+            belief = Gaussian(prior.mean, prior.log_std + math.log(temperature))
         return self.start(repeat_rows(h_x, samples), belief.sample(samples, generator))
 
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:

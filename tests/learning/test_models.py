@@ -5,10 +5,12 @@ import dataclasses
 import pytest
 import torch
 
+from nidm_ros.configuration import ConfigError
 from nidm_ros.data.features import CH
 from nidm_ros.learning.idm_layer import idm_acceleration
 from nidm_ros.learning.nidm import NIDM
 from nidm_ros.learning.objective import rollout
+from nidm_ros.learning.registry import build_policy
 from nidm_ros.learning.scene import integrate, UNOBSERVED_CHANNELS
 from tests.learning.helpers import tiny_config, tiny_policy
 
@@ -88,6 +90,25 @@ def nidm_step(policy, batch, edit):
     state = policy.begin(batch.history, 1)
     action, _ = policy.act(state, features, channels)
     return action, state, channels
+
+
+@pytest.mark.parametrize('model_name', ['nidm', 'cvae'])
+def test_prior_temperature_scales_the_test_time_spread_only(model_name, dataset, data):
+    policy = tiny_policy(model_name, dataset)
+    warm = build_policy(model_name, dataclasses.replace(policy.config, prior_temperature=1.5), dataset.scaler)
+    warm.load_state_dict(policy.state_dict())
+    batch = data.batch(data.train_index[[0, -1]])
+    samples = 4000
+    cold_latent = policy.latent(policy.begin(batch.history, samples, generator=torch.Generator().manual_seed(3)))
+    warm_latent = warm.latent(warm.begin(batch.history, samples, generator=torch.Generator().manual_seed(3)))
+    mean = policy.encoder(batch.history)[1].mean.repeat_interleave(samples, 0)  # (2·K, D)
+    assert torch.allclose(warm_latent - mean, 1.5 * (cold_latent - mean), atol=1e-5)  # the same draws, wider
+
+    def posterior_draws(p):
+        return p.latent(p.begin(batch.history, 3, future=batch.future, generator=torch.Generator().manual_seed(3)))
+    assert torch.equal(posterior_draws(warm), posterior_draws(policy))  # the posterior (training) is untouched
+    with pytest.raises(ConfigError, match='prior_temperature'):
+        dataclasses.replace(policy.config, prior_temperature=0.0)
 
 
 def test_nidm_attends_only_its_leader_when_there_is_no_merger(dataset, data):
