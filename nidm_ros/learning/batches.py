@@ -8,8 +8,10 @@ standardized once, up front; a batch is then a handful of gathers.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from nidm_ros.data.dataset import Dataset, DatasetError
@@ -34,6 +36,11 @@ class Batch(NamedTuple):
     """(B, F) true ego speeds v^{t+1}..v^{t+F} [m/s]."""
     history_accel: torch.Tensor
     """(B, H) true ego accelerations at the history rows a^{t−H+1}..a^t [m/s²] (Latent-MLP's targets)."""
+    leader_rows: torch.Tensor | None = None
+    """(M,) the rows whose leader is one predicted driver throughout the window (`WindowData.batch`
+    with leaders=True), or None."""
+    leader: Batch | None = None
+    """The M leaders' own windows from the same step t (row m is the leader of row leader_rows[m]), or None."""
 
 
 class WindowData:
@@ -71,14 +78,51 @@ class WindowData:
         self._history_offsets = torch.arange(-self.history_steps + 1, 1)
         self._future_offsets = torch.arange(0, self.future_steps)
 
-    def batch(self, index: torch.Tensor) -> Batch:
+    def batch(self, index: torch.Tensor, leaders: bool = False) -> Batch:
         """
         Gather windows into a batch.
 
         :param index: (B,) window indices into dataset.windows.
+        :param leaders: also gather, for every window whose leader is one predicted driver
+            throughout (`leader_tracks`), that leader's window from the same step.
         :return: the batch.
         """
         track, start = self.windows[index, 0], self.windows[index, 1]
+        batch = self._gather(track, start)
+        if not leaders:
+            return batch
+        rows = torch.arange(self.future_steps)
+        leader = self.leader_tracks[track[:, None], start[:, None] + rows]  # (B, F)
+        chained = (leader == leader[:, :1]).all(dim=1) & (leader[:, 0] >= 0)  # (B,)
+        chosen = chained.nonzero().squeeze(1)  # (M,)
+        return batch._replace(leader_rows=chosen, leader=self._gather(leader[chosen, 0], start[chosen]))
+
+    @functools.cached_property
+    def leader_tracks(self) -> torch.Tensor:
+        """
+        Return the track of each track step's leader where that leader is a predicted driver.
+
+        (tracks, steps) long: the track of each step's leader where that leader is a predicted
+        driver (a track with a leader of its own at that step, as the closed loop predicts it),
+        else −1 (no leader, the ramp car, or the frontmost car, which the closed loop replays).
+        A leader's track is the track of the same episode whose ego position equals the
+        follower's leader position (both copied from the same simulated array).
+        """
+        tracks = self.dataset.tracks
+        episode = np.asarray(self.dataset.track_info['episode'])
+        position, leader_x = tracks[..., CH['ego_position']], tracks[..., CH['leader_position']]
+        has_leader = tracks[..., CH['leader_exists']] > 0.5  # (tracks, steps)
+        out = np.full(position.shape, -1, dtype=np.int64)
+        for e in np.unique(episode):
+            members = np.nonzero(episode == e)[0]  # the episode's tracks
+            same = leader_x[members][:, None, :] == position[members][None, :, :]  # (n, n, steps)
+            same &= has_leader[members][:, None, :] & has_leader[members][None, :, :]
+            found = same.any(axis=1)
+            out[members] = np.where(found, members[same.argmax(axis=1)], -1)
+        return torch.from_numpy(out)
+
+    def _gather(self, track: torch.Tensor, start: torch.Tensor) -> Batch:
+        """Gather the windows (track, start) of any tracks and steps with a full history and future."""
         track2 = track[:, None]
         history_rows = start[:, None] + self._history_offsets  # (B, H)
         future_rows = start[:, None] + self._future_offsets  # (B, F): t..t+F−1

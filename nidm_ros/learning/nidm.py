@@ -49,6 +49,7 @@ from nidm_ros.learning.objective import (
     rollout,
     rollout_losses,
     sample_score,
+    with_leader_futures,
 )
 from nidm_ros.learning.policy import (
     Action,
@@ -294,7 +295,12 @@ class LatentRolloutPolicy(DriverPolicy):
         if config.samples_rolled_out:
             samples = config.prior_samples
             state = self.start(repeat_rows(h_x, samples), prior.sample(samples))  # B·K rows, sample-major
-            result, state = rollout(self, state, repeat_rows(batch.channels, samples), context.features, context.dt)
+            channels = repeat_rows(batch.channels, samples)  # (B·K, F, C)
+            if config.leader_rollout and batch.leader is not None and batch.leader_rows is not None \
+                    and len(batch.leader_rows):
+                channels = with_leader_futures(channels, batch.leader_rows, self._leader_rollout(
+                    batch.leader, context, samples), samples)
+            result, state = rollout(self, state, channels, context.features, context.dt)
             terms['score'] = sample_score(result, batch, context, samples)
             total = total + config.score_weight * terms['score']
             theta, scale = self.idm_parameters(state), self.parameter_scale()
@@ -302,6 +308,13 @@ class LatentRolloutPolicy(DriverPolicy):
                 terms['theta_spread'] = parameter_spread(theta.view(len(h_x), samples, -1), scale)  # (B, K, 5)
                 total = total - config.theta_spread_weight * terms['theta_spread']
         return {'loss': total, **terms, 'kl': kl}
+
+    @torch.no_grad()
+    def _leader_rollout(self, leader: Batch, context: LossContext, samples: int):
+        """Return K prior rollouts of each leader's own window (M·K rows, sample-major), without gradient."""
+        h_x, prior, _ = self.encoder(leader.history)
+        state = self.start(repeat_rows(h_x, samples), prior.sample(samples))
+        return rollout(self, state, repeat_rows(leader.channels, samples), context.features, context.dt)[0]
 
     def _huber_terms(self, batch: Batch, context: LossContext, h_x: torch.Tensor, prior: Gaussian,
                      posterior: Gaussian) -> dict[str, torch.Tensor]:

@@ -59,6 +59,11 @@ class RolloutLossConfig(Validated):
     prior_rollout_fraction, prior) rollout beside the score."""
     theta_spread_weight: float = 0.01
     """w_θ, the bonus on the spread of the K samples' θ_IDM (models with an IDM layer)."""
+    leader_rollout: bool = False
+    """Roll the K scored samples out behind predicted leaders: where a window's leader is itself a
+    predicted driver throughout, that leader is first rolled out from its own window (K prior
+    samples, no gradient) and sample k follows the leader's sample k instead of the data, as in
+    the closed-loop protocol and the predictor, where the leader's errors reach its follower."""
 
     def validate(self) -> 'RolloutLossConfig':
         if self.score not in SCORES:
@@ -67,6 +72,8 @@ class RolloutLossConfig(Validated):
             raise ConfigError(f'rollout loss: a score needs prior_samples >= 2, got {self.prior_samples}')
         if not self.score_weight >= 0 or not self.theta_spread_weight >= 0:
             raise ConfigError('rollout loss: score_weight and theta_spread_weight must be >= 0')
+        if self.leader_rollout and self.score == 'none':
+            raise ConfigError('rollout loss: leader_rollout rolls out the scored samples; it needs a score')
         if self.score == 'none' and not self.huber_rollout:
             raise ConfigError("rollout loss: score 'none' needs huber_rollout (else nothing is fitted)")
         return self
@@ -166,6 +173,24 @@ def rollout(policy: DriverPolicy, state: Any, channels: torch.Tensor, features: 
     return Rollout(accel=torch.stack(accels, 1), position=torch.stack(positions, 1),
                    speed=torch.stack(speeds, 1),
                    attention=torch.stack(attentions, 1) if attentions else None), state
+
+
+def with_leader_futures(channels: torch.Tensor, rows: torch.Tensor, leader: Rollout, samples: int) -> torch.Tensor:
+    """
+    Replace the leader's channels of some windows by a rollout of that leader.
+
+    :param channels: (B·K, F, C) the K samples' channels of B windows, sample-major (row b·K + k).
+    :param rows: (M,) the windows whose leader was rolled out.
+    :param leader: the M leaders' rollouts, K each, sample-major (row m·K + k).
+    :return: a copy of channels where sample k of window rows[m] sees sample k of its leader from
+        step t+1 on (position, speed and previous acceleration; step t is the data's).
+    """
+    target = (rows[:, None] * samples + torch.arange(samples)[None, :]).reshape(-1)  # (M·K,)
+    out = channels.clone()
+    for name, values in (('leader_position', leader.position), ('leader_speed', leader.speed),
+                         ('leader_prev_accel', leader.accel)):
+        out[target, 1:, CH[name]] = values[:, :-1].to(out.dtype)
+    return out
 
 
 def gaussian_kl(post_mean: torch.Tensor, post_log_std: torch.Tensor, prior_mean: torch.Tensor,

@@ -163,7 +163,7 @@ def evaluate(objective: Objective, data: WindowData, index: torch.Tensor, contex
     sums: dict[str, float] = {'windows': 0.0}
     for start in range(0, len(shard), batch_size):
         chunk = shard[start:start + batch_size]
-        terms = objective(data.batch(chunk), context)
+        terms = objective(data.batch(chunk, leaders=context.rollout_loss.leader_rollout), context)
         for key, value in terms.items():
             sums[key] = sums.get(key, 0.0) + float(value) * len(chunk)
         sums['windows'] += len(chunk)
@@ -302,7 +302,7 @@ def _train_epoch(run: _Step, data: WindowData, order: torch.Tensor, local_batch:
         context.kl_scale = min(1.0, (step + 1) / config.kl_warmup_steps) if config.kl_warmup_steps else 1.0
         for group in optimizer.param_groups:
             group['lr'] = _learning_rate(config, step, run.total_steps)
-        terms = run.model(data.batch(chunk), context)
+        terms = run.model(data.batch(chunk, leaders=context.rollout_loss.leader_rollout), context)
         optimizer.zero_grad(set_to_none=True)
         terms['loss'].backward()
         if config.grad_clip:

@@ -2,13 +2,15 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 
 from nidm_ros.cli import main
 from nidm_ros.configuration import ConfigError
+from nidm_ros.data.features import CH
 from nidm_ros.learning.checkpoint import load_checkpoint
-from nidm_ros.learning.objective import HUBER_ONLY, parameter_spread, RolloutLossConfig
+from nidm_ros.learning.objective import HUBER_ONLY, LossContext, parameter_spread, RolloutLossConfig
 from nidm_ros.learning.registry import build_policy
 from nidm_ros.learning.train import TrainConfig
 from tests.learning.helpers import tiny_config
@@ -106,3 +108,64 @@ def test_train_flags_set_the_rollout_loss_and_refuse_bad_values(dataset_path, da
         main(command + ['--huber-rollout', 'maybe'])
     assert refused.value.code == 2 and 'expected true or false' in capsys.readouterr().err
     assert not (tmp_path / 'x.pt').exists()
+
+
+def some_windows(data, count):
+    """Training windows from all over the dataset (the first ones follow the frontmost car)."""
+    return data.train_index[torch.randperm(len(data.train_index), generator=torch.Generator().manual_seed(1))[:count]]
+
+
+def test_a_leader_track_is_the_predicted_driver_at_the_followers_leader_position(dataset, data):
+    leader = data.leader_tracks.numpy()  # (tracks, steps)
+    tracks, episode = dataset.tracks, dataset.track_info['episode']
+    follower, step = np.nonzero(leader >= 0)
+    assert len(follower) > 0.2 * (tracks[..., CH['leader_exists']] > 0.5).sum()  # most leaders are predicted drivers
+    ahead = leader[follower, step]
+    assert (episode[ahead] == episode[follower]).all() and (ahead != follower).all()
+    assert np.array_equal(tracks[ahead, step, CH['ego_position']], tracks[follower, step, CH['leader_position']])
+    assert (tracks[ahead, step, CH['leader_exists']] > 0.5).all()  # a leader that is itself a follower
+    assert not (leader[tracks[..., CH['leader_exists']] < 0.5] >= 0).any()
+
+
+def test_a_leaders_window_starts_where_its_followers_does(data):
+    batch = data.batch(some_windows(data, 64), leaders=True)
+    rows, leader = batch.leader_rows, batch.leader
+    assert leader is not None and 0 < len(rows) <= 64
+    follower_channels = batch.channels[rows]  # (M, F, C)
+    # the leader's own ego channels are what its follower saw of it, at every step of the window
+    for mine, theirs in (('ego_position', 'leader_position'), ('ego_speed', 'leader_speed'),
+                         ('ego_prev_accel', 'leader_prev_accel')):
+        assert torch.equal(leader.channels[..., CH[mine]], follower_channels[..., CH[theirs]])
+
+
+def test_with_leader_futures_gives_each_sample_its_own_leaders_sample_from_the_next_step_on():
+    from nidm_ros.learning.objective import Rollout, with_leader_futures
+    windows, samples, steps = 3, 2, 4
+    channels = torch.zeros(windows * samples, steps, len(CH))
+    rows = torch.tensor([2])
+    position = torch.arange(samples * steps, dtype=torch.float32).view(samples, steps) + 100.0  # (M·K, F)
+    leader = Rollout(accel=-position, position=position, speed=position / 10, attention=None)
+    out = with_leader_futures(channels, rows, leader, samples)
+    for k in range(samples):
+        assert torch.equal(out[2 * samples + k, 1:, CH['leader_position']], position[k, :-1])
+        assert torch.equal(out[2 * samples + k, 1:, CH['leader_prev_accel']], -position[k, :-1])
+    assert (out[:, 0] == 0).all() and (out[:2 * samples] == 0).all()  # step t and the other windows: the data's
+    assert (channels == 0).all()  # a copy
+
+
+@pytest.mark.parametrize('model_name', ['nidm', 'cvae'])
+def test_the_leader_rollout_changes_what_the_samples_follow_and_still_trains(model_name, dataset, data):
+    policy = build_policy(model_name, tiny_config(model_name, dataset), dataset.scaler).train()
+    batch = data.batch(some_windows(data, 32), leaders=True)
+    assert len(batch.leader_rows) > 0
+    losses = {}
+    for leader_rollout in (False, True):
+        context = LossContext.of_data(data, rollout_loss=RolloutLossConfig(leader_rollout=leader_rollout))
+        torch.manual_seed(6)
+        losses[leader_rollout] = policy.loss(batch, context)
+    assert float(losses[True]['score'].detach()) != float(losses[False]['score'].detach())
+    losses[True]['loss'].backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all()
+               for p in policy.encoder.prior.parameters())
+    with pytest.raises(ConfigError, match='leader_rollout'):
+        RolloutLossConfig(leader_rollout=True, score='none', huber_rollout=True).validate()
