@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
 def _print(path: Path, out: dict) -> None:
     line = '  '.join(f'{h:g} s {out["rwse_position"][h]:.3f} m / {out["rwse_speed"][h]:.3f} m/s'
                      for h in out['rwse_position'])
-    print(f'{path.name}: RWSE position / speed at {line}')
+    print(f'{path}: RWSE position / speed at {line}')
     if 'outside' in out:
         outside = ', '.join(f'{h:g} s {100 * v:.1f} %' for h, v in out['outside'].items())
         ks = ', '.join(f'{v:.3f}' for v in out['rank_ks'].values())

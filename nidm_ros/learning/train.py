@@ -77,6 +77,13 @@ class TrainConfig(Validated):
     calibration (`nidm diagnose`); the rest choose the epoch."""
     rollout_loss: RolloutLossConfig = RolloutLossConfig()
     """The terms of NIDM's and the CVAE's rollout loss (its fields are flags of their own)."""
+    early_window_weight: float = 1.0
+    """Draw the training windows that start within `early_window_steps` of a track's first predictable
+    step (3 s into the episode, where the closed-loop protocol starts and most merges happen) this
+    many times as often as the others (1: every window alike, each once per epoch; otherwise an
+    epoch draws as many windows with replacement)."""
+    early_window_steps: int = 10
+    """What `early_window_weight` counts as early: starts up to this many steps after the first one."""
     init: str = ''
     """Start from this checkpoint's weights instead of random ones (fine-tuning; '' trains from scratch).
     It must hold the same model, with the same configuration, trained on data with the same scaler."""
@@ -92,6 +99,8 @@ class TrainConfig(Validated):
             raise ConfigError('train: val_windows must be >= 0')
         if not 0.0 <= self.calibration_holdout < 1.0:
             raise ConfigError('train: calibration_holdout must be in [0, 1)')
+        if not self.early_window_weight > 0 or self.early_window_steps < 0:
+            raise ConfigError('train: early_window_weight must be > 0 and early_window_steps >= 0')
         if not isinstance(self.rollout_loss, RolloutLossConfig):
             raise ConfigError('train: rollout_loss must be a RolloutLossConfig')
         return self
@@ -221,8 +230,7 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     for epoch in range(1, config.epochs + 1):
         epoch_started = time.perf_counter()
         objective.train()
-        order = torch.randperm(n_train, generator=torch.Generator().manual_seed(config.seed * 1000 + epoch))
-        order = order[rank::world]
+        order = _epoch_order(data, config, epoch)[rank::world]
         train_metrics, step = _train_epoch(_Step(model, policy, optimizer, context, config, total_steps), data,
                                            order, local_batch, steps_per_epoch, step, epoch, bar, step_rows, world)
         val, prior = _validate(objective, data, val_index, prior_index, context, config, rank, world)
@@ -284,6 +292,18 @@ class _Step:
     context: LossContext
     config: TrainConfig
     total_steps: int
+
+
+def _epoch_order(data: WindowData, config: TrainConfig, epoch: int) -> torch.Tensor:
+    """(n_train,) positions in data.train_index in the order an epoch draws them (early windows weighted)."""
+    generator = torch.Generator().manual_seed(config.seed * 1000 + epoch)
+    n_train = len(data.train_index)
+    if config.early_window_weight == 1.0:
+        return torch.randperm(n_train, generator=generator)
+    start = data.windows[data.train_index, 1]
+    early = start <= data.history_steps - 1 + config.early_window_steps  # (n_train,)
+    weights = torch.where(early, config.early_window_weight, 1.0).double()
+    return torch.multinomial(weights, n_train, replacement=True, generator=generator)
 
 
 def _train_epoch(run: _Step, data: WindowData, order: torch.Tensor, local_batch: int, steps_per_epoch: int,

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from nidm_ros.cli import main
+from nidm_ros.configuration import ConfigError
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.objective import HUBER_ONLY, Objective
 from nidm_ros.learning.registry import build_policy
@@ -225,3 +226,18 @@ def test_train_command_fine_tunes_with_the_checkpoints_configuration_and_refuses
     err = capsys.readouterr().err
     assert "holds a 'mlp' model" in err and 'another configuration' in err and 'none.pt' in err
     assert not (tmp_path / 'x.pt').exists() and len(err.strip().splitlines()) == 3
+
+
+def test_early_windows_are_drawn_as_often_as_their_weight_says(data):
+    from nidm_ros.learning.train import _epoch_order
+    plain = _epoch_order(data, TrainConfig(), 1)
+    assert torch.equal(plain.sort().values, torch.arange(len(data.train_index)))  # each window once
+    config = TrainConfig(early_window_weight=4.0, early_window_steps=10)
+    drawn = torch.cat([_epoch_order(data, config, epoch) for epoch in range(1, 21)])
+    early = data.windows[data.train_index, 1] <= data.history_steps - 1 + 10  # (n_train,)
+    assert 0 < early.sum() < len(early)
+    per_window = torch.bincount(drawn, minlength=len(early)).double()  # draws of each window
+    ratio = per_window[early].mean() / per_window[~early].mean()
+    assert 3.5 < ratio < 4.5
+    with pytest.raises(ConfigError, match='early_window_weight'):
+        TrainConfig(early_window_weight=0.0).validate()

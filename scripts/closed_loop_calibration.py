@@ -1,0 +1,78 @@
+"""
+Where a model's closed-loop samples miss the truth: the outside-the-range share broken down.
+
+  .venv/bin/python scripts/closed_loop_calibration.py models/nidm.pt [--seeds 5 101]
+
+Runs the closed-loop protocol of `nidm evaluate` (`nidm_ros.evaluation.closed_loop`, the merger
+reacting, 210 drivers × 10 samples per seed) on validation seeds (5 and 101 by default: neither
+the training seed 2021 nor an evaluation seed) and prints, at 1, 3 and 5 s, the share of drivers
+whose true position lies outside the range of their samples (calibrated: 2/(K + 1) = 18 % for
+K = 10), split into truth ahead of every sample and behind every sample:
+
+- by the driver's place in the queue (vehicle 1 follows the lead, which replays the truth, so
+  its leader is exact; vehicle 2 follows a predicted vehicle 1, and so on): if the samples were
+  too narrow because errors compound along the queue, vehicle 1 would be calibrated;
+- by whether the true driver yielded to the merger within the first 5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from nidm_ros.evaluation.closed_loop import ProtocolConfig, run_closed_loop
+from nidm_ros.evaluation.evaluate import DEFAULT_SEEDS
+from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
+from nidm_ros.threads import limit_threads
+
+TIMES_S = (1, 3, 5)
+
+
+def shares(position: np.ndarray, truth: np.ndarray, rows: np.ndarray) -> str:
+    """Return 'outside % (ahead %, behind %)' of the chosen rows: position (m, K), truth (m,)."""
+    if not rows.any():
+        return '–'
+    ahead, behind = truth[rows] > position[rows].max(1), truth[rows] < position[rows].min(1)
+    return f'{100 * (ahead | behind).mean():.0f} % ({100 * ahead.mean():.0f} / {100 * behind.mean():.0f})'
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('checkpoint')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[5, 101])
+    args = parser.parse_args(argv)
+    if set(args.seeds) & set(DEFAULT_SEEDS):
+        print(f'error: seeds {sorted(set(args.seeds) & set(DEFAULT_SEEDS))} are evaluation seeds; '
+              'diagnose on validation seeds only', file=sys.stderr)
+        return 2
+    try:
+        policy, info = load_checkpoint(args.checkpoint)
+    except CheckpointError as error:
+        print(f'error: {error}', file=sys.stderr)
+        return 2
+    limit_threads(1)
+    runs = [run_closed_loop(policy, info.scaler, info.sim_config, ProtocolConfig(seed=seed)) for seed in args.seeds]
+    vehicle = np.concatenate([r.vehicle for r in runs])
+    yielded = np.concatenate([r.true_attention[:, :50].any(1) for r in runs])
+    print(f'{args.checkpoint}, seeds {" ".join(map(str, args.seeds))}: {len(vehicle)} drivers × '
+          f'{runs[0].position.shape[1]} samples; truth outside the samples (ahead / behind), calibrated 18 %')
+    groups = [('all', np.ones(len(vehicle), bool))]
+    groups += [(f'vehicle {v}', vehicle == v) for v in sorted(set(vehicle.tolist()))]
+    groups += [('yielded in 5 s', yielded), ('did not yield', ~yielded)]
+    print('| drivers | count | ' + ' | '.join(f'{t} s' for t in TIMES_S) + ' |')
+    print('|---|---|' + '---|' * len(TIMES_S))
+    for name, rows in groups:
+        cells = []
+        for t in TIMES_S:
+            step = 10 * t - 1
+            position = np.concatenate([r.position[:, :, step] for r in runs])
+            truth = np.concatenate([r.true_position[:, step] for r in runs])
+            cells.append(shares(position, truth, rows))
+        print(f'| {name} | {int(rows.sum())} | ' + ' | '.join(cells) + ' |')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
