@@ -10,6 +10,7 @@ Examples
 --------
   nidm diagnose models/nidm.pt models/cvae.pt
   nidm diagnose models/calibrated/nidm.pt --windows 500 --json runs/diagnosis.json
+  nidm diagnose models/huber/nidm.pt models/nidm.pt --early-steps 6   # where the closed loop starts
 
 """
 
@@ -36,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--windows', type=int, default=3000, help='windows of the split (random, fixed seed)')
     parser.add_argument('--samples', type=int, default=10, help='prior samples per window')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--early-steps', type=int, default=-1,
+                        help="only windows that start within this many steps of their track's first one "
+                             '(3 s into the episode, where the closed loop starts); default: all')
     parser.add_argument('--json', type=Path, help='also write the figures to this file')
 
 
@@ -45,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     data = WindowData(Dataset.load(args.dataset))
     results: dict[str, Any] = {}
-    windows = diagnosis_windows(data, args.checkpoints, args.split, args.windows, args.seed)
+    windows = diagnosis_windows(data, args.checkpoints, args.split, args.windows, args.seed, args.early_steps)
+    if len(windows) == 0:
+        raise CommandError(f"no {args.split} windows start within {args.early_steps} steps of their track's first one")
     print(f'{len(windows)} {args.split} windows × {args.samples} prior samples, other vehicles from the data')
     for path in args.checkpoints:
         results[str(path)] = out = diagnose(path, data, windows, args.samples, args.seed)

@@ -133,7 +133,8 @@ def diagnose(path: Path, data: WindowData, windows: torch.Tensor, samples: int, 
     return out
 
 
-def diagnosis_windows(data: WindowData, checkpoints: list[Path], split: str, count: int, seed: int) -> torch.Tensor:
+def diagnosis_windows(data: WindowData, checkpoints: list[Path], split: str, count: int, seed: int,
+                      early_steps: int = -1) -> torch.Tensor:
     """
     Return random windows of a validation split, the same for every checkpoint so that their figures compare.
 
@@ -142,6 +143,9 @@ def diagnosis_windows(data: WindowData, checkpoints: list[Path], split: str, cou
     split is that of the checkpoints that hold episodes out; checkpoints that held none out (trained
     before the split existed) are scored on the same windows, which their validation loss saw (it
     chose their epoch and nothing else).
+
+    With `early_steps` >= 0, only the windows that start within that many steps of their track's
+    first predictable step (where the closed-loop protocol starts) are drawn from.
     """
     splits = set()
     for checkpoint in checkpoints:
@@ -157,5 +161,7 @@ def diagnosis_windows(data: WindowData, checkpoints: list[Path], split: str, cou
                          '(calibration_holdout 0); use --split validation')
     selection, calibration = data.validation_split(*splits.pop()) if splits else (data.val_index, data.val_index[:0])
     index = {'calibration': calibration, 'selection': selection, 'validation': data.val_index}[split]
+    if early_steps >= 0:  # only the windows that start within early_steps of a track's first one
+        index = index[data.windows[index, 1] <= data.history_steps - 1 + early_steps]
     order = torch.randperm(len(index), generator=torch.Generator().manual_seed(seed))
     return index[order[:count]]

@@ -78,3 +78,22 @@ def test_the_diagnose_command_reports_calibration_on_the_held_out_windows(datase
     assert scored[str(out)] == result and set(scored) == {str(out), str(held_out)}
     assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--samples', '0']) == 2
     assert nidm(['diagnose', str(tmp_path / 'none.pt'), '--dataset', str(dataset_path)]) == 2
+
+
+def test_early_steps_draws_only_the_windows_that_start_where_the_closed_loop_does(dataset, dataset_path, tmp_path,
+                                                                                  capsys):
+    from nidm_ros.learning.diagnose import diagnosis_windows
+    data = WindowData(dataset)
+    out = tmp_path / 'nidm.pt'
+    train('nidm', data, out, TrainConfig(epochs=1, max_steps=1, batch_size=16, calibration_holdout=0.5, val_windows=64),
+          tiny_config('nidm', dataset), progress=False)
+    early = diagnosis_windows(data, [out], 'calibration', 10_000, 0, early_steps=6)
+    every = diagnosis_windows(data, [out], 'calibration', 10_000, 0)
+    starts = data.windows[early, 1]
+    assert 0 < len(early) < len(every) and (starts <= data.history_steps - 1 + 6).all()
+    assert set(early.tolist()) <= set(every.tolist())
+    assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--early-steps', '6', '--windows', '20',
+                 '--samples', '2']) == 0
+    assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--early-steps', '-1', '--windows', '20',
+                 '--samples', '2']) == 0
+    capsys.readouterr()
