@@ -22,6 +22,7 @@ import sys
 
 import numpy as np
 
+from nidm_ros.evaluation.calibration import calibrated_outside_share, horizon_indices
 from nidm_ros.evaluation.closed_loop import ProtocolConfig, run_closed_loop
 from nidm_ros.evaluation.evaluate import DEFAULT_SEEDS
 from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
@@ -54,19 +55,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     limit_threads(1)
     runs = [run_closed_loop(policy, info.scaler, info.sim_config, ProtocolConfig(seed=seed)) for seed in args.seeds]
+    samples, horizon = runs[0].position.shape[1:]
+    steps = horizon_indices(TIMES_S, runs[0].dt, horizon)  # (S,)
     vehicle = np.concatenate([r.vehicle for r in runs])
-    yielded = np.concatenate([r.true_attention[:, :50].any(1) for r in runs])
-    print(f'{args.checkpoint}, seeds {" ".join(map(str, args.seeds))}: {len(vehicle)} drivers × '
-          f'{runs[0].position.shape[1]} samples; truth outside the samples (ahead / behind), calibrated 18 %')
+    yielded = np.concatenate([r.true_attention[:, :steps[-1] + 1].any(1) for r in runs])
+    print(f'{args.checkpoint}, seeds {" ".join(map(str, args.seeds))}: {len(vehicle)} drivers × {samples} samples; '
+          f'truth outside the samples (ahead / behind), calibrated {100 * calibrated_outside_share(samples):.0f} %')
     groups = [('all', np.ones(len(vehicle), bool))]
     groups += [(f'vehicle {v}', vehicle == v) for v in sorted(set(vehicle.tolist()))]
-    groups += [('yielded in 5 s', yielded), ('did not yield', ~yielded)]
+    groups += [(f'yielded in {TIMES_S[-1]} s', yielded), ('did not yield', ~yielded)]
     print('| drivers | count | ' + ' | '.join(f'{t} s' for t in TIMES_S) + ' |')
     print('|---|---|' + '---|' * len(TIMES_S))
     for name, rows in groups:
         cells = []
-        for t in TIMES_S:
-            step = 10 * t - 1
+        for step in steps:
             position = np.concatenate([r.position[:, :, step] for r in runs])
             truth = np.concatenate([r.true_position[:, step] for r in runs])
             cells.append(shares(position, truth, rows))

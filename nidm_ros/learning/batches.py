@@ -97,6 +97,10 @@ class WindowData:
         chosen = chained.nonzero().squeeze(1)  # (M,)
         return batch._replace(leader_rows=chosen, leader=self._gather(leader[chosen, 0], start[chosen]))
 
+    def starts_early(self, index: torch.Tensor, steps: int) -> torch.Tensor:
+        """(B,) whether each window starts within `steps` steps of its track's first predictable one (3 s in)."""
+        return self.windows[index, 1] <= self.history_steps - 1 + steps
+
     @functools.cached_property
     def leader_tracks(self) -> torch.Tensor:
         """

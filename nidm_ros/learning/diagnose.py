@@ -161,7 +161,7 @@ def diagnosis_windows(data: WindowData, checkpoints: list[Path], split: str, cou
                          '(calibration_holdout 0); use --split validation')
     selection, calibration = data.validation_split(*splits.pop()) if splits else (data.val_index, data.val_index[:0])
     index = {'calibration': calibration, 'selection': selection, 'validation': data.val_index}[split]
-    if early_steps >= 0:  # only the windows that start within early_steps of a track's first one
-        index = index[data.windows[index, 1] <= data.history_steps - 1 + early_steps]
+    if early_steps >= 0:
+        index = index[data.starts_early(index, early_steps)]
     order = torch.randperm(len(index), generator=torch.Generator().manual_seed(seed))
     return index[order[:count]]

@@ -300,8 +300,7 @@ def _epoch_order(data: WindowData, config: TrainConfig, epoch: int) -> torch.Ten
     n_train = len(data.train_index)
     if config.early_window_weight == 1.0:
         return torch.randperm(n_train, generator=generator)
-    start = data.windows[data.train_index, 1]
-    early = start <= data.history_steps - 1 + config.early_window_steps  # (n_train,)
+    early = data.starts_early(data.train_index, config.early_window_steps)  # (n_train,)
     weights = torch.where(early, config.early_window_weight, 1.0).double()
     return torch.multinomial(weights, n_train, replacement=True, generator=generator)
 
