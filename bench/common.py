@@ -20,6 +20,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))  # the source tree, not an installed copy
 
+from nidm_ros.kernel_cache import purge_stale  # noqa: E402 (after the source tree is on the path)
+
+purge_stale()  # never time a kernel compiled from older sources (nidm_ros/kernel_cache.py)
+
 
 def cpu_model() -> str:
     """Return the processor's model name (/proc/cpuinfo), or what platform knows."""

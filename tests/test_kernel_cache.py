@@ -1,0 +1,23 @@
+"""A cached kernel never outlives a change of any kernel source."""
+
+from nidm_ros.kernel_cache import purge_stale
+
+
+def test_cached_kernels_are_dropped_when_any_kernel_source_changes_and_kept_otherwise(tmp_path):
+    (tmp_path / 'world.py').write_text('import numba\n')
+    (tmp_path / 'plain.py').write_text('x = 1\n')
+    caller_cache = tmp_path / 'caller' / '__pycache__'
+    caller_cache.mkdir(parents=True)
+    (tmp_path / 'caller' / 'rollout.py').write_text('import numba\n')
+
+    def cache_files() -> set[str]:
+        return {p.name for p in caller_cache.iterdir()}
+
+    purge_stale(tmp_path)  # the first look records the sources
+    (caller_cache / 'rollout.step-1.py311.nbi').write_text('index')
+    (caller_cache / 'rollout.step-1.py311.1.nbc').write_text('code')
+    assert purge_stale(tmp_path) == 0 and len(cache_files()) == 2  # nothing changed: kept
+    (tmp_path / 'plain.py').write_text('x = 2\n')
+    assert purge_stale(tmp_path) == 0  # not a kernel source
+    (tmp_path / 'world.py').write_text('import numba\n# the callee changed\n')
+    assert purge_stale(tmp_path) == 2 and not cache_files()  # the caller's cache held the old callee
