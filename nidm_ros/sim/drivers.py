@@ -134,11 +134,13 @@ def sample_driver_parameters(rng: np.random.Generator, aggressiveness: NDArray[n
     """
     psi = np.asarray(aggressiveness, dtype=np.float64)
     alpha, beta = beta_shape_arrays(psi, config.precision)
+    shape = (len(DRIVER_PARAMETERS),) + psi.shape
+    # one call: numpy draws element by element in C order, the same stream as one call per parameter
+    psi_tilde = rng.beta(np.broadcast_to(alpha, shape), np.broadcast_to(beta, shape))  # (parameters, n)
     params = {}
-    for name in DRIVER_PARAMETERS:
+    for k, name in enumerate(DRIVER_PARAMETERS):
         rng_ = getattr(config, name)
-        psi_tilde = rng.beta(alpha, beta)
-        params[name] = parameter_values(psi_tilde, rng_.timid, rng_.aggressive)
+        params[name] = parameter_values(psi_tilde[k], rng_.timid, rng_.aggressive)
     return params
 
 

@@ -152,6 +152,84 @@ def decisions_like(shape: tuple[int, int]) -> Decisions:
 # phase 1: neighbours
 
 @numba.njit(cache=True, error_model='numpy')
+def front_to_back(x: NDArray, exists: NDArray, order: NDArray) -> int:
+    """
+    Write the existing vehicles of finite position into order, front to back (x descending, lower index first on ties).
+
+    An insertion sort from the slots' order: linear where the slots are already about in road
+    order (the simulator spawns them so, and a step rarely changes it), quadratic at worst.
+    A vehicle of non-finite position is no one's neighbour (as every comparison with it is false).
+
+    :return: how many were written.
+    """
+    m = 0
+    for i in range(x.shape[0]):
+        if not exists[i] or not math.isfinite(x[i]):
+            continue
+        k = m
+        while k > 0 and x[order[k - 1]] < x[i]:
+            order[k] = order[k - 1]
+            k -= 1
+        order[k] = i
+        m += 1
+    return m
+
+
+@numba.njit(cache=True, error_model='numpy', inline='always')
+def around(lane_order: NDArray, count: int, first_behind: int, x: NDArray, i: int) -> tuple[int, int]:
+    """
+    Return vehicle i's nearest ahead (d = x_j − x_i > 0) and behind (d ≤ 0, j ≠ i) among lane_order[:count].
+
+    lane_order is front to back (`front_to_back`) and lane_order[first_behind] the first of it not
+    ahead of i; the lower index wins a tie, NO_VEHICLE where there is none.
+    """
+    ahead = behind = NO_VEHICLE
+    if first_behind > 0:  # the group of the nearest position ahead: its first has its lowest index
+        q, nearest = first_behind - 1, x[lane_order[first_behind - 1]]
+        while q > 0 and x[lane_order[q - 1]] == nearest:
+            q -= 1
+        ahead = lane_order[q]
+    if first_behind < count:  # the group level with i or behind it: its first that is not i
+        q = first_behind if lane_order[first_behind] != i else first_behind + 1
+        if q < count:
+            behind = lane_order[q]
+    return ahead, behind
+
+
+@numba.njit(cache=True, error_model='numpy', inline='always')
+def merger_of(i: int, x: NDArray, merge_state: NDArray, side: NDArray, n_side: int, leader_main: int,
+              ramp_end: float) -> int:
+    """
+    Return the merger of main-road vehicle i among the merge-side vehicles side[:n_side] (in index order).
+
+    Among those not beyond its leader: the nearest one ahead that is moving over; else the nearest
+    one ahead; else the nearest one behind, while i has not passed the ramp's end; the lower index on ties.
+    """
+    x_leader = x[leader_main] if leader_main >= 0 else math.inf
+    best_merging = best_ahead = best_behind = math.inf
+    merging = ahead = behind = NO_VEHICLE
+    for q in range(n_side):
+        j = side[q]
+        if j == i:
+            continue
+        d = x[j] - x[i]
+        if not (x[j] < x_leader or j == leader_main):
+            continue
+        if d > 0.0 and merge_state[j] == MERGING and d < best_merging:
+            best_merging, merging = d, j
+        if d > 0.0 and d < best_ahead:
+            best_ahead, ahead = d, j
+        elif d <= 0.0 and x[i] < ramp_end and -d < best_behind:
+            best_behind, behind = -d, j
+    return merging if merging >= 0 else ahead if ahead >= 0 else behind
+
+
+SWEEP_FROM = 16
+"""Worlds of at least this many vehicle slots find lane neighbours by a sweep in road order (linear in
+V); smaller ones by looking at every pair, which is faster there. Both give the same neighbours (tested)."""
+
+
+@numba.njit(cache=True, error_model='numpy')
 def find_neighbours_of(x: NDArray, lane: NDArray, merge_state: NDArray, exists: NDArray, ramp_end: float,
                        out: NDArray) -> None:
     """
@@ -163,47 +241,66 @@ def find_neighbours_of(x: NDArray, lane: NDArray, merge_state: NDArray, exists: 
     else the nearest one ahead; else the nearest one behind, while it has not passed the ramp's
     end. (With one ramp car, as in the paper, that is simply the ramp car; with several, the one
     cutting in ahead concerns the driver more than one waiting on the ramp or one behind it.)
+    A vehicle of non-finite position is no one's neighbour and has none.
+
+    From SWEEP_FROM slots on, the lanes are swept front to back (`front_to_back`) with a place kept
+    in each; the merger is looked for among the merge-side vehicles only.
     """
     n = x.shape[0]
-    for i in range(n):
+    scratch = np.empty((4, n), dtype=np.int64)
+    order, main, ramp, side = scratch[0], scratch[1], scratch[2], scratch[3]
+    n_side = 0
+    for j in range(n):  # the merge-side vehicles in index order (the merger's ties go to the lower index)
         for c in range(len(NEIGHBOUR_ROLES)):
-            out[i, c] = NO_VEHICLE
-        if not exists[i]:
-            continue
-        best_main_ahead = best_ramp_ahead = best_main_behind = best_ramp_behind = math.inf
-        for j in range(n):
-            if j == i or not exists[j]:
+            out[j, c] = NO_VEHICLE
+        if exists[j] and math.isfinite(x[j]) and (lane[j] == RAMP_LANE or merge_state[j] == MERGING):
+            side[n_side] = j
+            n_side += 1
+    if n < SWEEP_FROM:
+        for i in range(n):
+            if not exists[i] or not math.isfinite(x[i]):
                 continue
-            d = x[j] - x[i]
-            if lane[j] == MAIN_LANE:
-                if d > 0.0 and d < best_main_ahead:
-                    best_main_ahead, out[i, LEADER_MAIN] = d, j
-                elif d <= 0.0 and -d < best_main_behind:
-                    best_main_behind, out[i, FOLLOWER_MAIN] = -d, j
-            elif lane[j] == RAMP_LANE:
-                if d > 0.0 and d < best_ramp_ahead:
-                    best_ramp_ahead, out[i, LEADER_RAMP] = d, j
-                elif d <= 0.0 and -d < best_ramp_behind:
-                    best_ramp_behind, out[i, FOLLOWER_RAMP] = -d, j
-        if lane[i] == MAIN_LANE:
-            leader_main = out[i, LEADER_MAIN]
-            out[i, LEADER] = leader_main
-            x_leader = x[leader_main] if leader_main >= 0 else math.inf
-            best_merging = best_ahead = best_behind = math.inf
-            merging = ahead = behind = NO_VEHICLE
+            best_main_ahead = best_ramp_ahead = best_main_behind = best_ramp_behind = math.inf
             for j in range(n):
-                if j == i or not exists[j] or not (lane[j] == RAMP_LANE or merge_state[j] == MERGING):
+                if j == i or not exists[j]:
                     continue
                 d = x[j] - x[i]
-                if not (x[j] < x_leader or j == leader_main):
-                    continue
-                if d > 0.0 and merge_state[j] == MERGING and d < best_merging:
-                    best_merging, merging = d, j
-                if d > 0.0 and d < best_ahead:
-                    best_ahead, ahead = d, j
-                elif d <= 0.0 and x[i] < ramp_end and -d < best_behind:
-                    best_behind, behind = -d, j
-            out[i, MERGER] = merging if merging >= 0 else ahead if ahead >= 0 else behind
+                if lane[j] == MAIN_LANE:
+                    if d > 0.0 and d < best_main_ahead:
+                        best_main_ahead, out[i, LEADER_MAIN] = d, j
+                    elif d <= 0.0 and -d < best_main_behind:
+                        best_main_behind, out[i, FOLLOWER_MAIN] = -d, j
+                elif lane[j] == RAMP_LANE:
+                    if d > 0.0 and d < best_ramp_ahead:
+                        best_ramp_ahead, out[i, LEADER_RAMP] = d, j
+                    elif d <= 0.0 and -d < best_ramp_behind:
+                        best_ramp_behind, out[i, FOLLOWER_RAMP] = -d, j
+    else:
+        count = front_to_back(x, exists, order)
+        n_main = n_ramp = 0
+        for q in range(count):  # each lane front to back
+            j = order[q]
+            if lane[j] == MAIN_LANE:
+                main[n_main] = j
+                n_main += 1
+            elif lane[j] == RAMP_LANE:
+                ramp[n_ramp] = j
+                n_ramp += 1
+        behind_main = behind_ramp = 0  # in each lane, the first vehicle not ahead of the one swept
+        for p in range(count):
+            i = order[p]
+            while behind_main < n_main and x[main[behind_main]] > x[i]:
+                behind_main += 1
+            while behind_ramp < n_ramp and x[ramp[behind_ramp]] > x[i]:
+                behind_ramp += 1
+            out[i, LEADER_MAIN], out[i, FOLLOWER_MAIN] = around(main, n_main, behind_main, x, i)
+            out[i, LEADER_RAMP], out[i, FOLLOWER_RAMP] = around(ramp, n_ramp, behind_ramp, x, i)
+    for i in range(n):
+        if not exists[i] or not math.isfinite(x[i]):
+            continue
+        if lane[i] == MAIN_LANE:
+            out[i, LEADER] = out[i, LEADER_MAIN]
+            out[i, MERGER] = merger_of(i, x, merge_state, side, n_side, out[i, LEADER_MAIN], ramp_end)
         elif lane[i] == RAMP_LANE:
             out[i, LEADER] = out[i, LEADER_RAMP]
 
@@ -238,7 +335,8 @@ def towards_ramp_end(p: NDArray, i: int, x: NDArray, v: NDArray, length: NDArray
 
 
 @numba.njit(cache=True, error_model='numpy')
-def drive(traffic: Traffic, w: int, neighbours: NDArray, road: Road, out: Decisions) -> None:
+def drive(traffic: Traffic, w: int, neighbours: NDArray, road: Road, out: Decisions,
+          taken_over: NDArray | None = None) -> None:
     """
     Phases 2–5 for world w: every simulator driver's demand, written to out.demand[w].
 
@@ -246,6 +344,9 @@ def drive(traffic: Traffic, w: int, neighbours: NDArray, road: Road, out: Decisi
     (out.attention[w]); a ramp vehicle follows its ramp-lane leader and stops for the ramp's
     end, and while merging also keeps behind its new main-lane leader. out.accel_ramp[w] and
     out.accel_target[w] keep the ramp demand and the demand towards the main-lane leader for MOBIL.
+
+    :param taken_over: (V,) main-road vehicles whose demand a command replaces this step (a model or a
+        script): their driver is not asked (demand 0, no attention, no MOBIL terms). None: nobody.
     """
     x, v, p, length = traffic.position[w], traffic.speed[w], traffic.params[w], traffic.length[w]
     lane, merge_state, lateral = traffic.lane[w], traffic.merge_state[w], traffic.lateral[w]
@@ -258,7 +359,7 @@ def drive(traffic: Traffic, w: int, neighbours: NDArray, road: Road, out: Decisi
         demands[i] = 0.0
         leaders[i] = nb[i, LEADER]
         mergers[i] = nb[i, MERGER]
-        if not exists[i]:
+        if not exists[i] or (taken_over is not None and taken_over[i] and lane[i] == MAIN_LANE):
             continue
         leader_main, merger = nb[i, LEADER_MAIN], nb[i, MERGER]
         to_leader_main = follow(p, i, leader_main, x, v, length)
@@ -326,19 +427,37 @@ def applied_acceleration(demand: float, speed: float, road: Road) -> float:
     return accel
 
 
-@numba.njit(cache=True, error_model='numpy', inline='always')
+@numba.njit(cache=True, error_model='numpy')
 def mark_overlaps(x: NDArray, y: NDArray, length: NDArray, exists: NDArray, width: float, out: NDArray) -> None:
     """
     Set out[i] for every existing vehicle whose footprint (length × width) overlaps another existing vehicle's.
 
-    Each pair is looked at once; out[i] is left as it is elsewhere.
+    Each pair is looked at once; out[i] is left as it is elsewhere. From SWEEP_FROM slots on, in road
+    order (`front_to_back`): a pair further apart than the longest vehicle cannot overlap, so each
+    vehicle looks back only that far.
     """
     n = x.shape[0]
-    for i in range(n):
-        if not exists[i]:
-            continue
-        for j in range(i + 1, n):
-            if exists[j] and abs(x[j] - x[i]) < 0.5 * (length[i] + length[j]) and abs(y[j] - y[i]) < width:
+    if n < SWEEP_FROM:
+        for i in range(n):
+            if not exists[i]:
+                continue
+            for j in range(i + 1, n):
+                if exists[j] and abs(x[j] - x[i]) < 0.5 * (length[i] + length[j]) and abs(y[j] - y[i]) < width:
+                    out[i] = True
+                    out[j] = True
+        return
+    order = np.empty(n, dtype=np.int64)
+    count = front_to_back(x, exists, order)
+    longest = 0.0
+    for q in range(count):
+        longest = max(longest, length[order[q]])
+    for p in range(count):
+        i = order[p]
+        for q in range(p + 1, count):
+            j = order[q]
+            if x[i] - x[j] >= longest:
+                break
+            if abs(x[j] - x[i]) < 0.5 * (length[i] + length[j]) and abs(y[j] - y[i]) < width:
                 out[i] = True
                 out[j] = True
 
@@ -415,13 +534,15 @@ attended (int64); each ahead of the Decisions' rows in the same block."""
 
 
 @numba.njit(cache=True, error_model='numpy', nogil=True)
-def step_worlds(previous: Traffic, previous_neighbours: NDArray, road: Road, commands: NDArray, controlled: NDArray,
-                merge_override: NDArray, floats: NDArray, small: NDArray, flags: NDArray, indices: NDArray,
-                neighbours: NDArray) -> int:
+def step_worlds(previous_fields: tuple, previous_neighbours: NDArray, road_fields: tuple, commands: NDArray,
+                controlled: NDArray, merge_override: NDArray, floats: NDArray, small: NDArray, flags: NDArray,
+                indices: NDArray, neighbours: NDArray) -> int:
     """
     One step of every world into fresh arrays: drive, the commands of the controlled vehicles, advance.
 
-    The state `previous` and its neighbours (W, V, 6) stay as they are.
+    The state and its neighbours (W, V, 6) stay as they are. The state and the road come as plain
+    tuples of a Traffic's and a Road's fields: numba's dispatcher types those faster than
+    NamedTuples, and `sim.world.step` makes this call once per step.
 
     :param commands: (W, V) accelerations of the controlled vehicles [m/s²] (ignored elsewhere).
     :param controlled: (W, V) the vehicles that take their command instead of their driver's demand.
@@ -432,6 +553,7 @@ def step_worlds(previous: Traffic, previous_neighbours: NDArray, road: Road, com
         Decisions' indices; `neighbours` (W, V, 6) the new state's. All written here.
     :return: the number of non-finite commands (the Decisions' invalid marks them).
     """
+    previous, road = Traffic(*previous_fields), Road(*road_fields)
     floats[0], floats[1], floats[2] = previous.position, previous.speed, previous.lateral
     small[0], small[1] = previous.lane, previous.merge_state
     indices[0] = previous.attended

@@ -194,16 +194,22 @@ def find_neighbours(state: TrafficState, drivers: Drivers, config: SimConfig) ->
     return Neighbours(*np.moveaxis(neighbour_array(state, drivers, config), -1, 0))
 
 
-_ROADS: dict[int, tuple[SimConfig, kernel.Road]] = {}
-"""The kernel's Road of each configuration `step` has seen (by identity: a lookup, not a hash of the config)."""
+_ROADS: dict[int, tuple[SimConfig, kernel.Road, tuple]] = {}
+"""The kernel's Road (and its fields as a plain tuple) of each configuration `step` has seen (by identity: a
+lookup, not a hash of the config)."""
+
+
+def _road_entry(config: SimConfig) -> tuple[SimConfig, kernel.Road, tuple]:
+    entry = _ROADS.get(id(config))
+    if entry is None or entry[0] is not config:
+        road = kernel.Road.of(config)
+        entry = _ROADS[id(config)] = (config, road, tuple(road))
+    return entry
 
 
 def road_of(config: SimConfig) -> kernel.Road:
     """kernel.Road.of(config), computed once per configuration object."""
-    entry = _ROADS.get(id(config))
-    if entry is None or entry[0] is not config:
-        entry = _ROADS[id(config)] = (config, kernel.Road.of(config))
-    return entry[1]
+    return _road_entry(config)[1]
 
 
 @lru_cache(maxsize=64)
@@ -240,8 +246,8 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, command: Comm
     """
     shape = state.position.shape
     # the previous state's arrays as they are (read only); the new state and the decisions in fresh blocks
-    previous = kernel.Traffic(state.position, state.speed, state.lateral, state.lane, state.merge_state,
-                              state.attended, drivers.exists_c, drivers.length_c, drivers.parameter_matrix)
+    previous = (state.position, state.speed, state.lateral, state.lane, state.merge_state, state.attended,
+                drivers.exists_c, drivers.length_c, drivers.parameter_matrix)  # a kernel.Traffic's fields
     floats = np.empty((kernel.STATE_FLOATS + kernel.DECISION_FLOATS,) + shape)
     small = np.empty((kernel.STATE_SMALL,) + shape, dtype=np.int8)
     flags = np.empty((kernel.DECISION_FLAGS,) + shape, dtype=np.bool_)
@@ -254,7 +260,7 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, command: Comm
         accel = np.ascontiguousarray(command.accel, dtype=np.float64)
         controlled = np.ascontiguousarray(command.controlled, dtype=np.bool_)
     merges = _mobil_decides(shape) if merge_override is None else np.asarray(merge_override, dtype=np.int8)
-    invalid = kernel.step_worlds(previous, neighbour_array(state, drivers, config), road_of(config), accel,
+    invalid = kernel.step_worlds(previous, neighbour_array(state, drivers, config), _road_entry(config)[2], accel,
                                  controlled, merges, floats, small, flags, indices, neighbours)
     if invalid:
         where = [tuple(int(i) for i in p) for p in np.argwhere(flags[3])[:5]]
