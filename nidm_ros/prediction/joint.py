@@ -258,6 +258,7 @@ def _step_by_step(policy: DriverPolicy | None, state, traffic, neighbours, road,
     channels, features = np.zeros((n_rows, len(TRACK_CHANNELS))), np.zeros((n_rows, N_FEATURES))
     actions = np.zeros(n_rows)
     nobody = Rows(np.zeros(0, np.int64), np.zeros(0, np.int64))
+    policy_driven = kernel.policy_mask(rows if policy is not None else nobody, worlds, n_vehicles)
     dtype = next(policy.parameters(), torch.zeros((), dtype=torch.float32)).dtype if policy is not None else None
     has_attention = True
     steps = range(horizon)
@@ -265,7 +266,7 @@ def _step_by_step(policy: DriverPolicy | None, state, traffic, neighbours, road,
         from tqdm import tqdm
         steps = tqdm(steps, desc=progress, unit='step', leave=False)
     for t in steps:
-        kernel.begin_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands)
+        kernel.begin_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands, policy_driven)
         if policy is None:
             kernel.world_driven_attention(t, rows, decisions, out.attention)
             kernel.end_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands, nobody, actions,

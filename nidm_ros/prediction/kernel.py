@@ -158,6 +158,13 @@ def features_of(c: NDArray, scale: FeatureScale, out: NDArray) -> None:
 
 
 @numba.njit(cache=True, error_model='numpy')
+def standardized_features(channels: NDArray, scale: FeatureScale, out: NDArray) -> None:
+    """Write the standardized model features (R, 13) of R rows of raw channels (R, C) (e.g. histories, flattened)."""
+    for r in range(channels.shape[0]):
+        features_of(channels[r], scale, out[r])
+
+
+@numba.njit(cache=True, error_model='numpy')
 def policy_inputs(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, rows: Rows, scale: FeatureScale,
                   channels: NDArray, features: NDArray) -> None:
     """Raw channels (N, C) and standardized features (N, 13) of every policy row."""
@@ -168,6 +175,15 @@ def policy_inputs(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, ro
 
 # ----------------------------------------------------------------------------------------------
 # one step around the policy
+
+@numba.njit(cache=True, error_model='numpy')
+def policy_mask(rows: Rows, n_worlds: int, n_vehicles: int) -> NDArray:
+    """(W, V) True at the policy's rows."""
+    mask = np.zeros((n_worlds, n_vehicles), dtype=np.bool_)
+    for r in range(rows.world.shape[0]):
+        mask[rows.world[r], rows.slot[r]] = True
+    return mask
+
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def is_close_call(x: NDArray, merge_state: NDArray, leader: int, merger: int, i: int) -> bool:
@@ -184,11 +200,16 @@ def is_close_call(x: NDArray, merge_state: NDArray, leader: int, merger: int, i:
 
 @numba.njit(cache=True, error_model='numpy')
 def begin_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts: Scripts, decisions: Decisions,
-               controlled: NDArray, commands: NDArray) -> None:
-    """Let the simulator's drivers decide for every world; the scripts take over the vehicles they name."""
+               controlled: NDArray, commands: NDArray, policy_driven: NDArray) -> None:
+    """
+    Let the simulator's drivers decide for every world; the scripts take over the vehicles they name.
+
+    :param policy_driven: (W, V) the policy's rows (their commands come in `end_step`): with the
+        scripted vehicles, their simulated drivers are not asked (sim.kernel.drive's taken_over).
+    """
     per_world = scripts.accel.shape[0] > 1
+    taken_over = np.empty(traffic.position.shape[1], dtype=np.bool_)
     for w in range(traffic.position.shape[0]):
-        world.drive(traffic, w, neighbours, road, decisions)
         s = w if per_world else 0
         replays, targets, ctl, cmd, v = scripts.accel[s, t], scripts.speed[s, t], controlled[w], commands[w], \
             traffic.speed[w]
@@ -199,6 +220,8 @@ def begin_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, script
                 ctl[i], cmd[i] = True, replay
             if not math.isnan(target):
                 ctl[i], cmd[i] = True, (target - v[i]) / road.dt
+            taken_over[i] = ctl[i] or policy_driven[w, i]
+        world.drive(traffic, w, neighbours, road, decisions, taken_over)
 
 
 @numba.njit(cache=True, error_model='numpy')
@@ -250,23 +273,52 @@ def leaky(value: np.float32, slope: np.float32) -> np.float32:
     return value if value >= 0.0 else slope * value
 
 
+class Workspace(NamedTuple):
+    """Scratch arrays of the compiled policy, allocated once per rollout (`workspace`), reused at every step."""
+
+    chosen: NDArray[np.int64]
+    """(N,) the rows the step network runs for at this step."""
+    features: NDArray[np.float32]
+    """(N, 13) their standardized features."""
+    hidden_first: NDArray[np.float32]
+    """(N, hidden) the first layer's activations."""
+    hidden_second: NDArray[np.float32]
+    """(N, hidden) the second layer's."""
+    outputs: NDArray[np.float32]
+    """(N, outputs) the network's outputs."""
+    channels: NDArray[np.float64]
+    """(C,) one row's raw channels."""
+    row_features: NDArray[np.float64]
+    """(13,) one row's features before the cast to float32."""
+
+
 @numba.njit(cache=True, error_model='numpy')
-def network_outputs(net: StepWeights, chosen: NDArray, features: NDArray) -> NDArray:
-    """Run the step network for the chosen rows (M,) on their features (M, 13) float32 -> (M, outputs) float32."""
+def workspace(n_rows: int, net: StepWeights) -> Workspace:
+    """Return the scratch of a rollout of n_rows policy rows with this step network."""
+    hidden, outputs = net.w_hidden.shape[0], net.w_out.shape[1]
+    return Workspace(np.empty(n_rows, dtype=np.int64), np.empty((n_rows, N_FEATURES), dtype=np.float32),
+                     np.empty((n_rows, hidden), dtype=np.float32), np.empty((n_rows, hidden), dtype=np.float32),
+                     np.empty((n_rows, outputs), dtype=np.float32), np.empty(N_CHANNELS), np.empty(N_FEATURES))
+
+
+@numba.njit(cache=True, error_model='numpy')
+def network_outputs(net: StepWeights, chosen: NDArray, features: NDArray, work: Workspace) -> None:
+    """Run the step network for the chosen rows (M,) on their features (M, 13) float32, into work.outputs[:M]."""
     slope = np.float32(net.slope)
-    h1 = np.dot(features, net.w_features)  # (M, hidden)
-    for q in range(chosen.shape[0]):
-        for j in range(h1.shape[1]):
-            h1[q, j] = leaky(h1[q, j] + net.context[chosen[q], j], slope)
-    h2 = np.dot(h1, net.w_hidden)  # (M, hidden)
-    for q in range(chosen.shape[0]):
-        for j in range(h2.shape[1]):
-            h2[q, j] = leaky(h2[q, j] + net.b_hidden[j], slope)
-    out = np.dot(h2, net.w_out)  # (M, outputs)
-    for q in range(chosen.shape[0]):
+    m = chosen.shape[0]
+    first, second, out = work.hidden_first[:m], work.hidden_second[:m], work.outputs[:m]
+    np.dot(features, net.w_features, first)  # (M, hidden)
+    for q in range(m):
+        for j in range(first.shape[1]):
+            first[q, j] = leaky(first[q, j] + net.context[chosen[q], j], slope)
+    np.dot(first, net.w_hidden, second)  # (M, hidden)
+    for q in range(m):
+        for j in range(second.shape[1]):
+            second[q, j] = leaky(second[q, j] + net.b_hidden[j], slope)
+    np.dot(second, net.w_out, out)  # (M, outputs)
+    for q in range(m):
         for j in range(out.shape[1]):
             out[q, j] += net.b_out[j]
-    return out
 
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
@@ -281,7 +333,7 @@ def idm_towards(theta: NDArray, r: int, x: NDArray, v: NDArray, length: NDArray,
 @numba.njit(cache=True, error_model='numpy')
 def compiled_actions(t: int, traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, rows: Rows,
                      scale: FeatureScale, net: StepWeights, head: ActionHead, actions: NDArray,
-                     attention: NDArray) -> int:
+                     attention: NDArray, work: Workspace) -> int:
     """
     Write the policy's accelerations at step t for every row, from its exported network and head.
 
@@ -291,7 +343,7 @@ def compiled_actions(t: int, traffic: Traffic, neighbours: NDArray, prev_accel: 
     :return: the row-steps the network ran for (its FLOPs scale with this).
     """
     n_rows = rows.world.shape[0]
-    chosen = np.empty(n_rows, dtype=np.int64)
+    chosen = work.chosen
     m = 0
     for r in range(n_rows):
         w, i = rows.world[r], rows.slot[r]
@@ -306,17 +358,17 @@ def compiled_actions(t: int, traffic: Traffic, neighbours: NDArray, prev_accel: 
         m += 1
     if m == 0:
         return 0
-    channels, row_features = np.empty(N_CHANNELS), np.empty(N_FEATURES)
-    features = np.empty((m, N_FEATURES), dtype=np.float32)  # (M, 13)
+    channels, row_features, features = work.channels, work.row_features, work.features  # features (M, 13)
     for q in range(m):
         channels_of(traffic, neighbours, prev_accel, rows.world[chosen[q]], rows.slot[chosen[q]], channels)
         features_of(channels, scale, row_features)
         for f in range(N_FEATURES):
             features[q, f] = np.float32(row_features[f])
-    outputs = network_outputs(net, chosen[:m], features)  # (M, outputs)
+    network_outputs(net, chosen[:m], features[:m], work)  # work.outputs (M, outputs)
     for q in range(m):
         r = chosen[q]
-        actions[r] = head_action(t, r, traffic, neighbours, rows, net, head, outputs[q], actions[r], attention)
+        actions[r] = head_action(t, r, traffic, neighbours, rows, net, head, work.outputs[q], actions[r],
+                                 attention)
     return m
 
 
@@ -376,11 +428,13 @@ def rollout_compiled(traffic: Traffic, neighbours: NDArray, road: Road, scripts:
     controlled = np.zeros((n_worlds, n_vehicles), dtype=np.bool_)
     commands = np.zeros((n_worlds, n_vehicles))
     actions = np.zeros(rows.world.shape[0])
+    work = workspace(rows.world.shape[0], net)
+    policy_driven = policy_mask(rows, n_worlds, n_vehicles)
     network_steps = 0
     for t in range(out.position.shape[1]):
-        begin_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands)
+        begin_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands, policy_driven)
         network_steps += compiled_actions(t, traffic, neighbours, prev_accel, rows, scale, net, head, actions,
-                                          out.attention)
+                                          out.attention, work)
         end_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands, rows, actions, prev_accel,
                  out, safety)
     return network_steps
@@ -394,5 +448,6 @@ def world_driven_attention(t: int, rows: Rows, decisions: Decisions, attention: 
         attention[r, t, 0], attention[r, t, 1] = (0.0, 1.0) if yields else (1.0, 0.0)
 
 
-__all__ = ['AUTHORS_COLLISION_DISTANCE', 'FeatureScale', 'MOBIL_DECIDES', 'Outputs', 'Rows', 'Scripts',
-           'begin_step', 'end_step', 'is_close_call', 'policy_inputs', 'rollout_compiled', 'world_driven_attention']
+__all__ = ['AUTHORS_COLLISION_DISTANCE', 'FeatureScale', 'MOBIL_DECIDES', 'Outputs', 'Rows', 'Scripts', 'Workspace',
+           'begin_step', 'end_step', 'is_close_call', 'policy_inputs', 'policy_mask', 'rollout_compiled',
+           'standardized_features', 'workspace', 'world_driven_attention']

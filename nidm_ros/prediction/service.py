@@ -18,7 +18,6 @@ Who is predicted how:
 
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -31,10 +30,10 @@ import torch
 
 from nidm_ros.configuration import ConfigError, Validated
 from nidm_ros.data.dataset import Scaler
-from nidm_ros.data.features import scene_features, standardize, state_channels, TRACK_CHANNELS
+from nidm_ros.data.features import N_FEATURES, state_channels, TRACK_CHANNELS
 from nidm_ros.learning.policy import DriverPolicy
-from nidm_ros.prediction.joint import joint_rollout, no_scripts, Scripts, warm_up
-from nidm_ros.prediction.kernel import MOBIL_DECIDES
+from nidm_ros.prediction.joint import feature_scale, joint_rollout, no_scripts, Scripts, warm_up
+from nidm_ros.prediction.kernel import MOBIL_DECIDES, standardized_features
 from nidm_ros.prediction.scene import (
     accepted_vehicles,
     InputReport,
@@ -155,6 +154,26 @@ class Forecast:
     """Seconds from `predict` being called to its return."""
 
 
+class History:
+    """A vehicle's last H rows of raw channels, (H, C), the oldest repeated while it has had fewer."""
+
+    __slots__ = ('rows', 'count')
+
+    def __init__(self, row: NDArray[np.float64], steps: int):
+        self.rows = np.repeat(np.asarray(row, np.float64)[None], steps, axis=0)  # (H, C)
+        self.count = 1
+
+    def append(self, row: NDArray[np.float64]) -> None:
+        """Add the newest row; the oldest drops out once H are held."""
+        self.rows[:-1] = self.rows[1:]
+        self.rows[-1] = row
+        self.count = min(self.count + 1, len(self.rows))
+
+    def __len__(self) -> int:
+        """Return the rows seen so far, at most H."""
+        return self.count
+
+
 class ScenePredictor:
     """Holds the model and the recent scenes; `update` with each scene, then `predict`."""
 
@@ -167,8 +186,8 @@ class ScenePredictor:
         self.config = config.validate()
         self.model_name = model_name or getattr(policy, 'model_name', 'policy')
         self.model_version = model_version
-        self.fill = np.asarray(scaler.fill)
-        self._history: dict[int, deque] = {}
+        self.feature_scale = feature_scale(scaler, sim_config)
+        self._history: dict[int, History] = {}
         self._last: Scene | None = None
         self._last_valid: list[VehicleObservation] = []
         self._last_world: tuple[TrafficState, Drivers, Any] | None = None
@@ -221,8 +240,11 @@ class ScenePredictor:
             channels = state_channels(state, drivers, neighbours, prev)[0]  # (V, C)
             seen = set()
             for i, vehicle in enumerate(valid):
-                buffer = self._history.setdefault(vehicle.id, deque(maxlen=self.history_steps))
-                buffer.append(channels[i])
+                history = self._history.get(vehicle.id)
+                if history is None:
+                    self._history[vehicle.id] = History(channels[i], self.history_steps)
+                else:
+                    history.append(channels[i])
                 seen.add(vehicle.id)
             for gone in set(self._history) - seen:  # a vehicle that left the scene starts afresh
                 del self._history[gone]
@@ -283,7 +305,7 @@ class ScenePredictor:
                 driven[0, planned] = False  # a plan always wins over the model
 
         horizon = self.config.horizon_steps
-        histories = np.stack([self._history_of(vehicles[i].id) for i in np.nonzero(driven[0])[0]]) \
+        histories = np.stack([self._history[vehicles[i].id].rows for i in np.nonzero(driven[0])[0]]) \
             if driven.any() else np.zeros((0, self.history_steps, len(TRACK_CHANNELS)))
         scripts = no_scripts(horizon, len(vehicles))  # (1, H, V) each
         scripts.accel[0, :, lead] = 0.0  # the frontmost main-road car keeps its speed
@@ -334,12 +356,6 @@ class ScenePredictor:
         :return: the seconds it took.
         """
         return warm_up(self.sim_config)
-
-    def _history_of(self, vehicle_id: int) -> NDArray[np.float64]:
-        """(H, C) the vehicle's last H channel rows, the oldest repeated while it has fewer."""
-        rows = list(self._history[vehicle_id])
-        rows = [rows[0]] * (self.history_steps - len(rows)) + rows
-        return np.asarray(rows)
 
     def short_histories(self) -> list[int]:
         """Ids of the last scene's vehicles whose history is shorter than the model's."""
@@ -417,7 +433,9 @@ def predict_prepared(predictors: list[ScenePredictor], prepared: list[PreparedSc
         scripts = Scripts(*[stacked([getattr(p.scripts, f) for p in parts], fill)
                             for f, fill in (('accel', np.nan), ('speed', np.nan), ('merge', MOBIL_DECIDES))])
         histories = np.concatenate([p.histories for p in parts])
-        history = standardize(scene_features(histories, first.fill, first.sim_config.road.ramp_end), first.scaler)
+        history = np.empty(histories.shape[:2] + (N_FEATURES,))  # (B, H, 13), as the dataset standardizes them
+        standardized_features(histories.reshape(-1, histories.shape[-1]), first.feature_scale,
+                              history.reshape(-1, N_FEATURES))
         prev = stacked([p.prev_accel for p in parts], 0.0)
         world_parameters = None
         if first.config.merger_driver == 'prior':
