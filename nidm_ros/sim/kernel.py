@@ -197,20 +197,21 @@ def around(lane_order: NDArray, count: int, first_behind: int, x: NDArray, i: in
 
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
-def merger_of(i: int, x: NDArray, merge_state: NDArray, side: NDArray, n_side: int, leader_main: int,
-              ramp_end: float) -> int:
+def merger_of(i: int, x: NDArray, lane: NDArray, merge_state: NDArray, exists: NDArray, side: NDArray, n_side: int,
+              leader_main: int, ramp_end: float) -> int:
     """
-    Return the merger of main-road vehicle i among the merge-side vehicles side[:n_side] (in index order).
+    Return the merger of main-road vehicle i: among the merge-side vehicles not beyond its leader.
 
-    Among those not beyond its leader: the nearest one ahead that is moving over; else the nearest
-    one ahead; else the nearest one behind, while i has not passed the ramp's end; the lower index on ties.
+    The nearest one ahead that is moving over; else the nearest one ahead; else the nearest one
+    behind, while i has not passed the ramp's end; the lower index on ties. The candidates are
+    side[:n_side] (in index order), or every slot where n_side < 0.
     """
     x_leader = x[leader_main] if leader_main >= 0 else math.inf
     best_merging = best_ahead = best_behind = math.inf
     merging = ahead = behind = NO_VEHICLE
-    for q in range(n_side):
-        j = side[q]
-        if j == i:
+    for q in range(n_side if n_side >= 0 else x.shape[0]):
+        j = side[q] if n_side >= 0 else q
+        if j == i or not exists[j] or not (lane[j] == RAMP_LANE or merge_state[j] == MERGING):
             continue
         d = x[j] - x[i]
         if not (x[j] < x_leader or j == leader_main):
@@ -229,7 +230,7 @@ SWEEP_FROM = 16
 V); smaller ones by looking at every pair, which is faster there. Both give the same neighbours (tested)."""
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def find_neighbours_of(x: NDArray, lane: NDArray, merge_state: NDArray, exists: NDArray, ramp_end: float,
                        out: NDArray) -> None:
     """
@@ -243,9 +244,68 @@ def find_neighbours_of(x: NDArray, lane: NDArray, merge_state: NDArray, exists: 
     cutting in ahead concerns the driver more than one waiting on the ramp or one behind it.)
     A vehicle of non-finite position is no one's neighbour and has none.
 
-    From SWEEP_FROM slots on, the lanes are swept front to back (`front_to_back`) with a place kept
-    in each; the merger is looked for among the merge-side vehicles only.
+    Below SWEEP_FROM slots every pair is looked at; from there on the lanes are swept front to
+    back (`front_to_back`) with a place kept in each, and the merger is looked for among the
+    merge-side vehicles only.
     """
+    if x.shape[0] < SWEEP_FROM:
+        neighbours_by_pairs(x, lane, merge_state, exists, ramp_end, out)
+    else:
+        neighbours_by_sweep(x, lane, merge_state, exists, ramp_end, out)
+
+
+@numba.njit(cache=True, error_model='numpy')
+def neighbours_by_pairs(x: NDArray, lane: NDArray, merge_state: NDArray, exists: NDArray, ramp_end: float,
+                        out: NDArray) -> None:
+    """`find_neighbours_of` by looking at every pair of vehicles (quadratic, the faster below SWEEP_FROM slots)."""
+    n = x.shape[0]
+    for i in range(n):
+        for c in range(len(NEIGHBOUR_ROLES)):
+            out[i, c] = NO_VEHICLE
+        if not exists[i]:  # (a non-finite x fails every comparison below: no neighbours)
+            continue
+        best_main_ahead = best_ramp_ahead = best_main_behind = best_ramp_behind = math.inf
+        for j in range(n):
+            if j == i or not exists[j]:
+                continue
+            d = x[j] - x[i]
+            if lane[j] == MAIN_LANE:
+                if d > 0.0 and d < best_main_ahead:
+                    best_main_ahead, out[i, LEADER_MAIN] = d, j
+                elif d <= 0.0 and -d < best_main_behind:
+                    best_main_behind, out[i, FOLLOWER_MAIN] = -d, j
+            elif lane[j] == RAMP_LANE:
+                if d > 0.0 and d < best_ramp_ahead:
+                    best_ramp_ahead, out[i, LEADER_RAMP] = d, j
+                elif d <= 0.0 and -d < best_ramp_behind:
+                    best_ramp_behind, out[i, FOLLOWER_RAMP] = -d, j
+        if lane[i] == MAIN_LANE:
+            out[i, LEADER] = out[i, LEADER_MAIN]
+            leader_main = out[i, LEADER_MAIN]
+            x_leader = x[leader_main] if leader_main >= 0 else math.inf
+            best_merging = best_ahead = best_behind = math.inf
+            merging = ahead = behind = NO_VEHICLE
+            for j in range(n):
+                if j == i or not exists[j] or not (lane[j] == RAMP_LANE or merge_state[j] == MERGING):
+                    continue
+                d = x[j] - x[i]
+                if not (x[j] < x_leader or j == leader_main):
+                    continue
+                if d > 0.0 and merge_state[j] == MERGING and d < best_merging:
+                    best_merging, merging = d, j
+                if d > 0.0 and d < best_ahead:
+                    best_ahead, ahead = d, j
+                elif d <= 0.0 and x[i] < ramp_end and -d < best_behind:
+                    best_behind, behind = -d, j
+            out[i, MERGER] = merging if merging >= 0 else ahead if ahead >= 0 else behind
+        elif lane[i] == RAMP_LANE:
+            out[i, LEADER] = out[i, LEADER_RAMP]
+
+
+@numba.njit(cache=True, error_model='numpy')
+def neighbours_by_sweep(x: NDArray, lane: NDArray, merge_state: NDArray, exists: NDArray, ramp_end: float,
+                        out: NDArray) -> None:
+    """`find_neighbours_of` by one sweep front to back with a place kept in each lane (linear bar the sort)."""
     n = x.shape[0]
     scratch = np.empty((4, n), dtype=np.int64)
     order, main, ramp, side = scratch[0], scratch[1], scratch[2], scratch[3]
@@ -256,51 +316,28 @@ def find_neighbours_of(x: NDArray, lane: NDArray, merge_state: NDArray, exists: 
         if exists[j] and math.isfinite(x[j]) and (lane[j] == RAMP_LANE or merge_state[j] == MERGING):
             side[n_side] = j
             n_side += 1
-    if n < SWEEP_FROM:
-        for i in range(n):
-            if not exists[i] or not math.isfinite(x[i]):
-                continue
-            best_main_ahead = best_ramp_ahead = best_main_behind = best_ramp_behind = math.inf
-            for j in range(n):
-                if j == i or not exists[j]:
-                    continue
-                d = x[j] - x[i]
-                if lane[j] == MAIN_LANE:
-                    if d > 0.0 and d < best_main_ahead:
-                        best_main_ahead, out[i, LEADER_MAIN] = d, j
-                    elif d <= 0.0 and -d < best_main_behind:
-                        best_main_behind, out[i, FOLLOWER_MAIN] = -d, j
-                elif lane[j] == RAMP_LANE:
-                    if d > 0.0 and d < best_ramp_ahead:
-                        best_ramp_ahead, out[i, LEADER_RAMP] = d, j
-                    elif d <= 0.0 and -d < best_ramp_behind:
-                        best_ramp_behind, out[i, FOLLOWER_RAMP] = -d, j
-    else:
-        count = front_to_back(x, exists, order)
-        n_main = n_ramp = 0
-        for q in range(count):  # each lane front to back
-            j = order[q]
-            if lane[j] == MAIN_LANE:
-                main[n_main] = j
-                n_main += 1
-            elif lane[j] == RAMP_LANE:
-                ramp[n_ramp] = j
-                n_ramp += 1
-        behind_main = behind_ramp = 0  # in each lane, the first vehicle not ahead of the one swept
-        for p in range(count):
-            i = order[p]
-            while behind_main < n_main and x[main[behind_main]] > x[i]:
-                behind_main += 1
-            while behind_ramp < n_ramp and x[ramp[behind_ramp]] > x[i]:
-                behind_ramp += 1
-            out[i, LEADER_MAIN], out[i, FOLLOWER_MAIN] = around(main, n_main, behind_main, x, i)
-            out[i, LEADER_RAMP], out[i, FOLLOWER_RAMP] = around(ramp, n_ramp, behind_ramp, x, i)
-    for i in range(n):
-        if not exists[i] or not math.isfinite(x[i]):
-            continue
+    count = front_to_back(x, exists, order)
+    n_main = n_ramp = 0
+    for q in range(count):  # each lane front to back
+        j = order[q]
+        if lane[j] == MAIN_LANE:
+            main[n_main] = j
+            n_main += 1
+        elif lane[j] == RAMP_LANE:
+            ramp[n_ramp] = j
+            n_ramp += 1
+    behind_main = behind_ramp = 0  # in each lane, the first vehicle not ahead of the one swept
+    for p in range(count):
+        i = order[p]
+        while behind_main < n_main and x[main[behind_main]] > x[i]:
+            behind_main += 1
+        while behind_ramp < n_ramp and x[ramp[behind_ramp]] > x[i]:
+            behind_ramp += 1
+        out[i, LEADER_MAIN], out[i, FOLLOWER_MAIN] = around(main, n_main, behind_main, x, i)
+        out[i, LEADER_RAMP], out[i, FOLLOWER_RAMP] = around(ramp, n_ramp, behind_ramp, x, i)
         if lane[i] == MAIN_LANE:
             out[i, LEADER] = out[i, LEADER_MAIN]
-            out[i, MERGER] = merger_of(i, x, merge_state, side, n_side, out[i, LEADER_MAIN], ramp_end)
+            out[i, MERGER] = merger_of(i, x, lane, merge_state, exists, side, n_side, out[i, LEADER_MAIN], ramp_end)
         elif lane[i] == RAMP_LANE:
             out[i, LEADER] = out[i, LEADER_RAMP]
 
@@ -427,17 +464,16 @@ def applied_acceleration(demand: float, speed: float, road: Road) -> float:
     return accel
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def mark_overlaps(x: NDArray, y: NDArray, length: NDArray, exists: NDArray, width: float, out: NDArray) -> None:
     """
     Set out[i] for every existing vehicle whose footprint (length × width) overlaps another existing vehicle's.
 
-    Each pair is looked at once; out[i] is left as it is elsewhere. From SWEEP_FROM slots on, in road
-    order (`front_to_back`): a pair further apart than the longest vehicle cannot overlap, so each
-    vehicle looks back only that far.
+    Each pair is looked at once; out[i] is left as it is elsewhere. Below SWEEP_FROM slots every
+    pair; from there on in road order (`overlaps_by_sweep`).
     """
-    n = x.shape[0]
-    if n < SWEEP_FROM:
+    if x.shape[0] < SWEEP_FROM:
+        n = x.shape[0]
         for i in range(n):
             if not exists[i]:
                 continue
@@ -445,8 +481,14 @@ def mark_overlaps(x: NDArray, y: NDArray, length: NDArray, exists: NDArray, widt
                 if exists[j] and abs(x[j] - x[i]) < 0.5 * (length[i] + length[j]) and abs(y[j] - y[i]) < width:
                     out[i] = True
                     out[j] = True
-        return
-    order = np.empty(n, dtype=np.int64)
+    else:
+        overlaps_by_sweep(x, y, length, exists, width, out)
+
+
+@numba.njit(cache=True, error_model='numpy')
+def overlaps_by_sweep(x: NDArray, y: NDArray, length: NDArray, exists: NDArray, width: float, out: NDArray) -> None:
+    """`mark_overlaps` in road order (`front_to_back`): a pair further apart than the longest vehicle cannot overlap."""
+    order = np.empty(x.shape[0], dtype=np.int64)
     count = front_to_back(x, exists, order)
     longest = 0.0
     for q in range(count):
