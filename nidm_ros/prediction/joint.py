@@ -290,8 +290,9 @@ def warm_up(sim_config: SimConfig | None = None) -> float:
     Compile the kernels (or load them from numba's cache) by rolling out a tiny scene once.
 
     The scene is rolled out with every kind of policy path: a compiled NIDM, an untrained MLP
-    through `act`, and the world's own drivers (the Bayesian filter's included). The kernels depend
-    on the argument types only, so untrained models do.
+    through `act`, and the world's own drivers (the Bayesian filter's included); the predictor's
+    history features are computed once. The kernels depend on the argument types only, so
+    untrained models do.
 
     :return: the seconds it took.
     """
@@ -310,6 +311,8 @@ def warm_up(sim_config: SimConfig | None = None) -> float:
     driven[:, 0] = False
     history = np.zeros((int(driven.sum()), 30, n))
     channels = np.zeros(history.shape[:2] + (len(TRACK_CHANNELS),))  # for the filter, which reads them
+    rows = channels.reshape(-1, len(TRACK_CHANNELS))
+    kernel.standardized_features(rows, feature_scale(scaler, sim_config), np.zeros((len(rows), n)))  # the histories'
     for name in MODELS:
         policy = MODELS[name][0](default_config(name, sim_config), scaler).eval()
         for compiled in (True, False):

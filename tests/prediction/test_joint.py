@@ -224,6 +224,45 @@ def test_warm_up_leaves_the_predictor_as_it_was(shipped):
         np.testing.assert_array_equal(x.position, y.position)
 
 
+FIRST_PREDICTION = """
+import numba
+from nidm_ros.prediction.service import ScenePredictor, PredictorConfig
+from tests.prediction.helpers import scene, traffic
+from nidm_ros.learning.idm_filter import likelihood, observations, sampler
+from nidm_ros.prediction import kernel as prediction_kernel
+from nidm_ros.sim import kernel as world_kernel
+
+
+def compiled():
+    modules = (prediction_kernel, world_kernel, likelihood, observations, sampler)
+    return {(m.__name__, name): len(f.signatures) for m in modules for name, f in vars(m).items()
+            if isinstance(f, numba.core.registry.CPUDispatcher)}
+
+
+p = ScenePredictor.from_checkpoint('models/nidm.pt', PredictorConfig(samples=4, horizon_steps=10))
+p.warm_up()
+before = compiled()
+for t in range(3):
+    p.update(scene(t, traffic(t)))
+    p.predict()
+added = {k: v - before.get(k, 0) for k, v in compiled().items() if v != before.get(k, 0)}
+print('compiled after warm-up:', added)
+"""
+
+
+def test_after_the_warm_up_the_first_prediction_compiles_nothing():
+    """A kernel the predictor runs that warm_up misses compiles during the first scenes, which are then lost."""
+    import os
+    from pathlib import Path
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[2]
+    done = subprocess.run([sys.executable, '-c', FIRST_PREDICTION], cwd=root, capture_output=True, text=True,
+                          timeout=600, env=dict(os.environ, PYTHONPATH=str(root)))
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert 'compiled after warm-up: {}' in done.stdout, done.stdout
+
+
 @pytest.mark.parametrize('name', COMPILED_MODELS + ('lstm',))
 def test_fifty_vehicles_are_predicted_jointly_without_collisions(shipped, name):
     policy, info = shipped[name]
