@@ -281,23 +281,8 @@ def neighbours_by_pairs(x: NDArray, lane: NDArray, merge_state: NDArray, exists:
                     best_ramp_behind, out[i, FOLLOWER_RAMP] = -d, j
         if lane[i] == MAIN_LANE:
             out[i, LEADER] = out[i, LEADER_MAIN]
-            leader_main = out[i, LEADER_MAIN]
-            x_leader = x[leader_main] if leader_main >= 0 else math.inf
-            best_merging = best_ahead = best_behind = math.inf
-            merging = ahead = behind = NO_VEHICLE
-            for j in range(n):
-                if j == i or not exists[j] or not (lane[j] == RAMP_LANE or merge_state[j] == MERGING):
-                    continue
-                d = x[j] - x[i]
-                if not (x[j] < x_leader or j == leader_main):
-                    continue
-                if d > 0.0 and merge_state[j] == MERGING and d < best_merging:
-                    best_merging, merging = d, j
-                if d > 0.0 and d < best_ahead:
-                    best_ahead, ahead = d, j
-                elif d <= 0.0 and x[i] < ramp_end and -d < best_behind:
-                    best_behind, behind = -d, j
-            out[i, MERGER] = merging if merging >= 0 else ahead if ahead >= 0 else behind
+            out[i, MERGER] = merger_of(i, x, lane, merge_state, exists, out[:, MERGER], -1, out[i, LEADER_MAIN],
+                                       ramp_end)  # every slot a candidate (the array is not read)
         elif lane[i] == RAMP_LANE:
             out[i, LEADER] = out[i, LEADER_RAMP]
 
