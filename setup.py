@@ -85,7 +85,8 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['tests', 'tests.*', 'bench', 'msg_defs', 'msg_defs.*']),
-    package_data={'nidm_ros.sumo': ['network/*.xml', 'network/long_ramp/*']},  # the SUMO world's plain-XML road
+    package_data={'nidm_ros.sumo': ['network/*.xml', 'network/long_ramp/*'],  # the SUMO world's plain-XML road
+                  'nidm_ros.nodes': ['fastdds_large_messages.xml']},  # the predictor's DDS profile (nodes/transport.py)
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

@@ -5,7 +5,8 @@ The latency is measured at 10 Hz next to a CPU-heavy neighbour; the rate is the 
 
 Run (after bash scripts/setup.sh, which installs the code it measures; in a shell where
 `. scripts/env.sh` was sourced, or with .venv/bin/python):
-  python bench/bench_ros_latency.py [--model nidm] [--vehicles 6] [--count 100] [--no-fused] [--json [PATH]]
+  python bench/bench_ros_latency.py [--model nidm] [--vehicles 6] [--count 100] [--no-fused] [--fastdds-defaults]
+                                   [--json [PATH]]
 
 Starts the predictor as the README does, `ros2 run nidm_ros predictor` (the shipped model, K = 20
 samples, 5 s horizon by default), with no OMP_NUM_THREADS or any other variable a user would not
@@ -224,6 +225,9 @@ def main() -> int:
                         help='run the node with fused:=false (the generic joint_rollout), the baseline')
     parser.add_argument('--json', nargs='?', const='-', default=None, metavar='PATH',
                         help='write the figures as JSON to PATH (alone: print them instead of the text)')
+    parser.add_argument('--fastdds-defaults', action='store_true',
+                        help="the baseline: the predictor on Fast DDS's default 512 KiB shared-memory segment, "
+                             'without the profile it ships (nidm_ros/nodes/transport.py), as a user profile would')
     args = parser.parse_args()
 
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -239,6 +243,13 @@ def main() -> int:
         print('WARNING: the installed nidm_ros differs from this source tree; run bash scripts/setup.sh first',
               file=sys.stderr)
     env = {k: v for k, v in os.environ.items() if k not in THREAD_VARIABLES and k != 'PYTHONPATH'}
+    if args.fastdds_defaults:  # a profile file of the user's own, empty: the node then leaves Fast DDS as it is
+        from nidm_ros.nodes.transport import PROFILE_VARIABLES
+
+        empty = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_fastdds_empty_{os.getpid()}.xml'
+        empty.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n'
+                         '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n')
+        env.update({name: str(empty) for name in PROFILE_VARIABLES})
     log = open(Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_predictor_{os.getpid()}.log', 'w')
     predictor = subprocess.Popen(
         [ros2, 'run', 'nidm_ros', 'predictor', '--ros-args', '-p', f'checkpoint:={checkpoint}',
@@ -246,7 +257,8 @@ def main() -> int:
          '-p', 'diagnostics_period:=0.5', '-p', f'fused:={"false" if args.no_fused else "true"}'],
         env=env, stdout=log, stderr=subprocess.STDOUT)
     results: dict = {'model': str(checkpoint), 'samples': args.samples, 'horizon_steps': args.horizon_steps,
-                     'vehicles': args.vehicles, 'cpu_count': os.cpu_count(), 'load_average': os.getloadavg()}
+                     'vehicles': args.vehicles, 'fastdds': 'defaults' if args.fastdds_defaults else 'shipped profile',
+                     'cpu_count': os.cpu_count(), 'load_average': os.getloadavg()}
     bench = None
     try:
         scenes = make_scenes(args.vehicles, args.count + 40, seed=11)
@@ -364,7 +376,8 @@ def main() -> int:
                                       'model': args.model, 'machine': common.machine(peak=False)})
     lat, core_ms, node_ms = results['latency_ms'], results['core_predict_ms'], results['node_compute_time_ms']
     print(f'predictor {checkpoint.name}: {args.vehicles} vehicles x {args.samples} samples x '
-          f'{args.horizon_steps * 0.1:g} s, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}')
+          f'{args.horizon_steps * 0.1:g} s, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; '
+          f'Fast DDS: {results["fastdds"]}')
     print(f'end-to-end latency (scene published -> prediction received), {lat["count"]} scenes: '
           f'p50 {lat["p50"]:.1f} ms, p99 {lat["p99"]:.1f} ms, max {lat["max"]:.1f} ms')
     print(f'  target p99 <= {TARGET_P99_MS:g} ms: p99 / target = {lat["p99"] / TARGET_P99_MS:.2f}'

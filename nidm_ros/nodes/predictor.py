@@ -316,7 +316,8 @@ def main(args: list[str] | None = None) -> int:
     """Run the predictor node until SIGINT/SIGTERM; returns the exit code (2 for a bad model or parameter)."""
     from nidm_ros.learning.checkpoint import CheckpointError
 
-    return run_node('predictor', PredictorNode, args, (ConfigError, ValueError, FileNotFoundError, CheckpointError))
+    return run_node('predictor', PredictorNode, args, (ConfigError, ValueError, FileNotFoundError, CheckpointError),
+                    large_messages=True)
 
 
 if __name__ == '__main__':

@@ -182,7 +182,7 @@ class ReplayNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Play the bag (until its end, or SIGINT/SIGTERM); returns the exit code (2 for a bad bag or parameter)."""
-    return run_node('replay', ReplayNode, args, (ConfigError, BagError))
+    return run_node('replay', ReplayNode, args, (ConfigError, BagError), large_messages=True)
 
 
 if __name__ == '__main__':

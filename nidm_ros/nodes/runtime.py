@@ -10,9 +10,11 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from nidm_ros.nodes.transport import use_large_message_profile
+
 
 def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
-             errors: tuple[type[BaseException], ...]) -> int:
+             errors: tuple[type[BaseException], ...], large_messages: bool = False) -> int:
     """
     Run a node until it finishes (its `finished` future, if it has one) or SIGINT/SIGTERM.
 
@@ -24,9 +26,13 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
     :param make_node: builds the node (after rclpy.init).
     :param args: command-line arguments for rclpy.init.
     :param errors: exceptions that mean bad input: printed in one line, exit code 2.
+    :param large_messages: the node publishes messages of megabytes: its participant gets the
+        shipped Fast DDS profile with a larger shared-memory segment (`transport`).
     :return: the process exit code: the node's `exit_code` (0 by default, also after a signal,
         however early), 2 for bad input or unparsable ROS arguments.
     """
+    if large_messages:
+        use_large_message_profile()
     try:
         rclpy.init(args=args)
     except KeyboardInterrupt:
