@@ -12,7 +12,13 @@ K = 10), split into truth ahead of every sample and behind every sample:
 - by the driver's place in the queue (vehicle 1 follows the lead, which replays the truth, so
   its leader is exact; vehicle 2 follows a predicted vehicle 1, and so on): if the samples were
   too narrow because errors compound along the queue, vehicle 1 would be calibrated;
-- by whether the true driver yielded to the merger within the first 5 s.
+- by whether the true driver yielded to the merger within the first 5 s;
+
+and, for the drivers who yielded, when the samples yield (their merger attention w_m first above
+0.5) against when the true driver did: the share of samples that yield at all, how often the true
+onset lies outside the range of the samples' onsets (before all of them, after all of them), and
+the median spread of the samples' onsets against the median distance of the true onset from
+their median.
 """
 
 from __future__ import annotations
@@ -73,7 +79,27 @@ def main(argv: list[str] | None = None) -> int:
             truth = np.concatenate([r.true_position[:, step] for r in runs])
             cells.append(shares(position, truth, rows))
         print(f'| {name} | {int(rows.sum())} | ' + ' | '.join(cells) + ' |')
+    if runs[0].attention is not None and yielded.any():
+        print(yield_onsets(runs, yielded, steps[-1], runs[0].dt))
     return 0
+
+
+def yield_onsets(runs: list, yielded: np.ndarray, last: int, dt: float) -> str:
+    """Say when the samples of the drivers who yielded by step `last` start to yield, against the truth."""
+    true_onset = np.concatenate([r.true_attention[:, :last + 1] for r in runs])[yielded].argmax(1)  # (m,)
+    attends = np.concatenate([r.attention[:, :, :last + 1] for r in runs])[yielded] > 0.5  # (m, K, steps)
+    yields = attends.any(2)  # (m, K)
+    onset = np.where(yields, attends.argmax(2), np.nan)  # (m, K) steps; nan: this sample never yields
+    with np.errstate(all='ignore'):
+        first, final, middle = np.nanmin(onset, 1), np.nanmax(onset, 1), np.nanmedian(onset, 1)  # (m,)
+    some = yields.any(1)
+    early, late = (true_onset < first)[some], (true_onset > final)[some]
+    spread, distance = (final - first)[some], np.abs(true_onset - middle)[some]
+    return (f'drivers who yielded within {(last + 1) * dt:g} s: {100 * yields.mean():.0f} % of their samples yield '
+            f'too (w_m > 0.5); the true onset lies outside the range of the samples\' onsets for '
+            f'{100 * (early | late).mean():.0f} % of them (before every sample {100 * early.mean():.0f} %, after '
+            f'every sample {100 * late.mean():.0f} %); the samples\' onsets span {np.median(spread) * dt:.1f} s '
+            f'(median), the true onset lies {np.median(distance) * dt:.1f} s from their median (median)')
 
 
 if __name__ == '__main__':

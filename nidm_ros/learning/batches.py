@@ -101,6 +101,12 @@ class WindowData:
         """(B,) whether each window starts within `steps` steps of its track's first predictable one (3 s in)."""
         return self.windows[index, 1] <= self.history_steps - 1 + steps
 
+    def merger_ahead(self, index: torch.Tensor) -> torch.Tensor:
+        """(B,) whether each window's driver has a merger ahead of it at the prediction start t."""
+        track, start = self.windows[index, 0], self.windows[index, 1]
+        step = self.tracks[track, start]  # (B, C) raw channels at t
+        return (step[:, CH['merger_exists']] > 0.5) & (step[:, CH['merger_position']] > step[:, CH['ego_position']])
+
     @functools.cached_property
     def leader_tracks(self) -> torch.Tensor:
         """

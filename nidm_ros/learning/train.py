@@ -84,6 +84,11 @@ class TrainConfig(Validated):
     epoch draws as many windows with replacement)."""
     early_window_steps: int = 10
     """What `early_window_weight` counts as early: starts up to this many steps after the first one."""
+    merger_window_weight: float = 1.0
+    """Draw the training windows whose driver has a merger ahead at the prediction start (the only
+    windows in which it can yield) this many times as often; it multiplies `early_window_weight`. Both
+    weigh windows by what the model sees before the prediction starts, never by their future, so the
+    learned distribution of the future given the history stays the data's."""
     init: str = ''
     """Start from this checkpoint's weights instead of random ones (fine-tuning; '' trains from scratch).
     It must hold the same model, with the same configuration, trained on data with the same scaler."""
@@ -101,6 +106,8 @@ class TrainConfig(Validated):
             raise ConfigError('train: calibration_holdout must be in [0, 1)')
         if not self.early_window_weight > 0 or self.early_window_steps < 0:
             raise ConfigError('train: early_window_weight must be > 0 and early_window_steps >= 0')
+        if not self.merger_window_weight > 0:
+            raise ConfigError('train: merger_window_weight must be > 0')
         if not isinstance(self.rollout_loss, RolloutLossConfig):
             raise ConfigError('train: rollout_loss must be a RolloutLossConfig')
         return self
@@ -295,13 +302,15 @@ class _Step:
 
 
 def _epoch_order(data: WindowData, config: TrainConfig, epoch: int) -> torch.Tensor:
-    """(n_train,) positions in data.train_index in the order an epoch draws them (early windows weighted)."""
+    """(n_train,) positions in data.train_index in the order an epoch draws them (early and merger windows weighted)."""
     generator = torch.Generator().manual_seed(config.seed * 1000 + epoch)
     n_train = len(data.train_index)
-    if config.early_window_weight == 1.0:
+    if config.early_window_weight == 1.0 and config.merger_window_weight == 1.0:
         return torch.randperm(n_train, generator=generator)
     early = data.starts_early(data.train_index, config.early_window_steps)  # (n_train,)
-    weights = torch.where(early, config.early_window_weight, 1.0).double()
+    merger = data.merger_ahead(data.train_index)  # (n_train,)
+    weights = (torch.where(early, config.early_window_weight, 1.0)
+               * torch.where(merger, config.merger_window_weight, 1.0)).double()
     return torch.multinomial(weights, n_train, replacement=True, generator=generator)
 
 

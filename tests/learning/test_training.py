@@ -241,3 +241,19 @@ def test_early_windows_are_drawn_as_often_as_their_weight_says(data):
     assert 3.5 < ratio < 4.5
     with pytest.raises(ConfigError, match='early_window_weight'):
         TrainConfig(early_window_weight=0.0).validate()
+
+
+def test_windows_with_a_merger_ahead_are_drawn_as_often_as_their_weight_says(data):
+    from nidm_ros.data.features import CH
+    from nidm_ros.learning.train import _epoch_order
+    channels = data.tracks[data.windows[data.train_index, 0], data.windows[data.train_index, 1]]  # (n_train, C) at t
+    ahead = (channels[:, CH['merger_exists']] > 0.5) & (channels[:, CH['merger_position']]
+                                                        > channels[:, CH['ego_position']])
+    assert torch.equal(data.merger_ahead(data.train_index), ahead)
+    assert 0 < ahead.sum() < len(ahead)
+    config = TrainConfig(merger_window_weight=3.0)
+    drawn = torch.cat([_epoch_order(data, config, epoch) for epoch in range(1, 21)])
+    per_window = torch.bincount(drawn, minlength=len(ahead)).double()
+    assert 2.6 < per_window[ahead].mean() / per_window[~ahead].mean() < 3.4
+    with pytest.raises(ConfigError, match='merger_window_weight'):
+        TrainConfig(merger_window_weight=-1.0).validate()
