@@ -207,7 +207,7 @@ def vehicle_predictions(vehicles: list[VehicleForecast], time_step: Any) -> list
     :param vehicles: each with `current` set (ScenePredictor.publishable): point 0 of its paths.
     :param time_step: builtin_interfaces/Duration between points.
     """
-    from nidm_msgs.msg import ParameterSummary, VehiclePrediction
+    from nidm_msgs.msg import VehiclePrediction
 
     if not vehicles:
         return []
@@ -257,7 +257,8 @@ def vehicle_predictions(vehicles: list[VehicleForecast], time_step: Any) -> list
     for e, i in enumerate(estimated):
         for j, name in enumerate(IDM_SUMMARY_FIELDS):
             setattr(messages[i], name, per_sample[j * len(estimated) + e])
-            setattr(messages[i], name + '_summary', ParameterSummary(mean=means[e][j], std=spreads[e][j]))
+            summary = getattr(messages[i], name + '_summary')  # the message's own, filled in place
+            summary.mean, summary.std = means[e][j], spreads[e][j]
     return messages
 
 

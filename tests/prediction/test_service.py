@@ -227,3 +227,21 @@ def test_the_bayesian_filter_predicts_through_the_predictor():
             assert np.array_equal(x.position, y.position)
     # from the second prediction on, a driver starts from its posterior of one step before
     assert not warm[0].any() and np.mean(np.concatenate(warm[1:])) > 0.75
+
+
+def test_largest_magnitudes_groups_vehicles_of_any_shape_and_keeps_nan():
+    from nidm_ros.prediction.service import largest_magnitudes, VehicleForecast
+
+    def forecast(samples: int, steps: int, attention: bool, scale: float) -> VehicleForecast:
+        paths = scale * np.linspace(-1.0, 1.0, samples * steps).reshape(samples, steps)
+        return VehicleForecast(vehicle_id=0, method=0, leader_id=-1, merger_id=-1, position=paths.copy(),
+                               speed=paths.copy(), accel=paths.copy(), lateral=paths.copy(),
+                               attention=np.full((samples, steps, 2), 0.5) if attention else None)
+
+    vehicles = [forecast(20, 50, True, 3.0), forecast(1, 50, False, 7.0), forecast(20, 50, False, 2.0),
+                forecast(20, 50, True, 1.0)]
+    vehicles[3].lateral[4, 7] = math.nan
+    assert largest_magnitudes(vehicles, ('speed', 'attention')).tolist() == [3.0, 7.0, 2.0, 1.0]
+    wide = largest_magnitudes(vehicles, ('position', 'lateral'))
+    assert wide[:3].tolist() == [3.0, 7.0, 2.0] and math.isnan(wide[3])
+    assert largest_magnitudes(vehicles, ('idm_parameters',)).tolist() == [0.0] * 4
