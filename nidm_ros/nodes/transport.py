@@ -3,7 +3,7 @@ The DDS transport of the nodes that publish large messages (the predictor, the r
 
 Fast DDS (rmw_fastrtps, ROS 2 Jazzy's default) sends data between processes of one machine through
 a shared-memory segment of 512 KiB per participant. A message above that size is cut into
-fragments, which costs about 12 ms more on localhost for a 1.6 MB PredictionArray (50 vehicles ×
+fragments, which costs about 10 ms more on localhost for a 1.6 MB PredictionArray (50 vehicles ×
 20 samples × 5 s). The segment is the writer's: a larger one in the publishing process delivers
 such a message whole, to every subscriber, whatever their settings.
 
