@@ -350,7 +350,7 @@ class CVAE(LatentRolloutPolicy):
         self.decoder = StepNetwork(config.latent_dim, config.history_hidden, config.projection_hidden,
                                    config.decoder_hidden, 1, config.leaky_slope)
 
-    def start(self, h_x: torch.Tensor, latent: torch.Tensor) -> CVAEState:
+    def start(self, h_x: torch.Tensor, latent: torch.Tensor, generator: torch.Generator | None = None) -> CVAEState:
         return CVAEState(latent=latent, decoder_context=self.decoder.context(latent, h_x))
 
     def act(self, state: CVAEState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, CVAEState]:

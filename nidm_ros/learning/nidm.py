@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Any, cast, NamedTuple
+from typing import Any, cast, ClassVar, NamedTuple
 
 import numpy as np
 import torch
@@ -105,10 +105,20 @@ class NIDMConfig:
     """τ, the factor on the prior's standard deviations when Z is drawn at test time (`begin` without a
     future): a calibration of the sampled spread chosen on validation episodes, never on the
     evaluation seeds (models/README.md); training draws from the prior as it is."""
+    merger_logit_noise: float = 0.0
+    """σ_m, the standard deviation of a per-rollout offset on the attention's merger logit, drawn
+    once per rollout beside Z, in training and at test time alike [logit units]. It spreads when
+    the samples start to yield to a merger (0: none, the paper's model)."""
+
+    FINE_TUNABLE: ClassVar[tuple[str, ...]] = ('kl_weight', 'prior_rollout_fraction', 'prior_temperature',
+                                               'merger_logit_noise')
+    """Fields a fine-tune (`nidm train --init --set`) may change: none of them changes a weight's shape or meaning."""
 
     def __post_init__(self) -> None:
         if not self.prior_temperature > 0.0:
             raise ConfigError(f'nidm: prior_temperature must be > 0, got {self.prior_temperature}')
+        if not (self.merger_logit_noise >= 0.0 and math.isfinite(self.merger_logit_noise)):
+            raise ConfigError(f'nidm: merger_logit_noise must be finite and ≥ 0, got {self.merger_logit_noise}')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -258,8 +268,8 @@ class LatentRolloutPolicy(DriverPolicy):
         self.register_buffer('accel_mean', torch.tensor(float(scaler.accel_mean)))
         self.register_buffer('accel_std', torch.tensor(float(scaler.accel_std)))
 
-    def start(self, h_x: torch.Tensor, latent: torch.Tensor) -> Any:
-        """Build the rollout state of N rows from h_x (N, history_hidden) and Z (N, latent_dim)."""
+    def start(self, h_x: torch.Tensor, latent: torch.Tensor, generator: torch.Generator | None = None) -> Any:
+        """Build the rollout state of N rows from h_x (N, history_hidden) and Z (N, latent_dim) (and its own draws)."""
         raise NotImplementedError
 
     def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None,
@@ -269,7 +279,7 @@ class LatentRolloutPolicy(DriverPolicy):
         temperature = float(getattr(self.config, 'prior_temperature', 1.0))
         if posterior is None and temperature != 1.0:
             belief = Gaussian(prior.mean, prior.log_std + math.log(temperature))
-        return self.start(repeat_rows(h_x, samples), belief.sample(samples, generator))
+        return self.start(repeat_rows(h_x, samples), belief.sample(samples, generator), generator)
 
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
         """
@@ -353,6 +363,8 @@ class NIDMState(NamedTuple):
     """(N, 5) θ_IDM."""
     attention_context: torch.Tensor
     """(N, attention_hidden) the attention network's per-rollout first-layer term."""
+    merger_offset: torch.Tensor
+    """(N,) the offset σ_m·ε on the merger logit (NIDMConfig.merger_logit_noise; zeros without)."""
 
 
 class NIDM(LatentRolloutPolicy):
@@ -367,9 +379,12 @@ class NIDM(LatentRolloutPolicy):
         self.attention = StepNetwork(config.latent_dim, config.history_hidden, config.projection_hidden,
                                      config.attention_hidden, 2, config.leaky_slope)
 
-    def start(self, h_x: torch.Tensor, latent: torch.Tensor) -> NIDMState:
+    def start(self, h_x: torch.Tensor, latent: torch.Tensor, generator: torch.Generator | None = None) -> NIDMState:
+        noise = self.config.merger_logit_noise
+        offset = noise * torch.randn(len(latent), generator=generator, dtype=latent.dtype) if noise > 0.0 \
+            else latent.new_zeros(len(latent))  # (N,)
         return NIDMState(latent=latent, parameters=self.idm(latent),
-                         attention_context=self.attention.context(latent, h_x))
+                         attention_context=self.attention.context(latent, h_x), merger_offset=offset)
 
     def act(self, state: NIDMState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, NIDMState]:
         c = channels
@@ -391,7 +406,8 @@ class NIDM(LatentRolloutPolicy):
                                  theta[:, 3], theta[:, 4], self.config.accel_clip)  # (N, 2)
         followable = has_merger & (merger_x > ego_x) if self.config.mask_merger_behind else has_merger
         logits = self.attention(state.attention_context, features)  # (N, 2)
-        logits = torch.stack([logits[:, 0], logits[:, 1].masked_fill(~followable, -torch.inf)], -1)
+        merger = (logits[:, 1] + state.merger_offset).masked_fill(~followable, -torch.inf)
+        logits = torch.stack([logits[:, 0], merger], -1)
         attention = torch.softmax(logits, dim=-1)  # (N, 2), exactly (1, 0) where masked
         return Action(accel=(attention * accel).sum(-1), attention=attention), state
 
@@ -404,5 +420,6 @@ class NIDM(LatentRolloutPolicy):
     def compiled(self, state: NIDMState, horizon: int) -> CompiledStep:
         """Return the attention network and the IDM head: `act` as data (tested equal)."""
         head = empty_head(HEAD_IDM_ATTENTION, theta=np.ascontiguousarray(state.parameters.detach().double().numpy()),
-                          accel_clip=float(self.config.accel_clip), mask_behind=bool(self.config.mask_merger_behind))
+                          accel_clip=float(self.config.accel_clip), mask_behind=bool(self.config.mask_merger_behind),
+                          merger_offset=np.ascontiguousarray(state.merger_offset.detach().double().numpy()))
         return CompiledStep(self.attention.export(state.attention_context), head)

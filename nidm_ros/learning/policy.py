@@ -87,6 +87,8 @@ class ActionHead(NamedTuple):
     """Clamp of the log standard deviations (numerical safety), low end."""
     log_std_high: float
     """High end."""
+    merger_offset: NDArray[np.float64]
+    """(N,) per rollout, added to the merger logit (HEAD_IDM_ATTENTION; NIDMConfig.merger_logit_noise)."""
 
 
 class CompiledStep(NamedTuple):
@@ -110,7 +112,7 @@ def empty_head(kind: int, **fields: Any) -> ActionHead:
     """Build an ActionHead of the given kind with every field it does not use empty."""
     defaults = {'accel_mean': 0.0, 'accel_std': 1.0, 'theta': np.zeros((0, 5)), 'accel_clip': np.inf,
                 'mask_behind': False, 'noise': np.zeros((0, 0)), 'uniform': np.zeros((0, 0)),
-                'log_std_low': -np.inf, 'log_std_high': np.inf}
+                'log_std_low': -np.inf, 'log_std_high': np.inf, 'merger_offset': np.zeros(0)}
     return ActionHead(kind=kind, **{**defaults, **fields})
 
 

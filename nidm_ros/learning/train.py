@@ -280,9 +280,13 @@ def _start_from(policy: Any, path: str, model_name: str, model_config: Any, scal
         trained, info = load_checkpoint(path)
     except CheckpointError as error:
         raise TrainingError(f'init: {error}') from None
-    if info.model_name != model_name or info.model_config != model_config:
+    tunable = set(getattr(type(model_config), 'FINE_TUNABLE', ()))
+    if info.model_name != model_name or type(info.model_config) is not type(model_config) or any(
+            getattr(info.model_config, f.name) != getattr(model_config, f.name)
+            for f in dataclasses.fields(model_config) if f.name not in tunable):
+        allowed = f' (a fine-tune may change only {", ".join(sorted(tunable))})' if tunable else ''
         raise TrainingError(f'init: {path} holds {info.model_name!r} with another configuration than the '
-                            f"{model_name!r} being trained (train it with the checkpoint's own configuration)")
+                            f"{model_name!r} being trained: train it with the checkpoint's own configuration{allowed}")
     theirs, ours = dataclasses.asdict(info.scaler), dataclasses.asdict(scaler)
     if any(not np.allclose(np.asarray(theirs[k], np.float64), np.asarray(ours[k], np.float64)) for k in ours):
         raise TrainingError(f"init: {path} was trained on data with another scaler than this dataset's")

@@ -382,6 +382,8 @@ def head_action(t: int, r: int, traffic: Traffic, neighbours: NDArray, rows: Row
         to_merger = idm_towards(head.theta, r, traffic.position[w], traffic.speed[w], traffic.length[w], i, merger,
                                 head.accel_clip)
         logit_leader, logit_merger = np.float64(out[0]), np.float64(out[1])
+        if head.merger_offset.shape[0]:
+            logit_merger = np.float64(np.float32(out[1]) + np.float32(head.merger_offset[r]))  # as torch adds it
         top = max(logit_leader, logit_merger)
         e_leader, e_merger = math.exp(logit_leader - top), math.exp(logit_merger - top)
         w_leader, w_merger = e_leader / (e_leader + e_merger), e_merger / (e_leader + e_merger)

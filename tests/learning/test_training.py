@@ -13,7 +13,7 @@ from nidm_ros.configuration import ConfigError
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.objective import HUBER_ONLY, Objective
 from nidm_ros.learning.registry import build_policy
-from nidm_ros.learning.train import train, TrainConfig
+from nidm_ros.learning.train import train, TrainConfig, TrainingError
 from tests.learning.helpers import TINY, tiny_config, tiny_policy
 
 
@@ -205,6 +205,21 @@ def test_training_from_a_checkpoint_starts_from_its_weights(dataset, data, tmp_p
     other = torch.load(scratch, weights_only=True)['state_dict']
     assert not all(torch.allclose(start[k], other[k]) for k in start)
     assert load_checkpoint(tuned)[1].train_config['init'] == str(first)
+
+
+def test_a_fine_tune_may_change_nidms_recipe_fields_but_not_its_architecture(dataset, data, tmp_path):
+    first = tmp_path / 'first' / 'nidm.pt'
+    base = tiny_config('nidm', dataset)
+    train('nidm', data, first, TrainConfig(epochs=1, batch_size=64, max_steps=1, seed=4), base, progress=False)
+    tuned = tmp_path / 'tuned' / 'nidm.pt'
+    noisy = dataclasses.replace(base, merger_logit_noise=0.5, kl_weight=0.05)
+    train('nidm', data, tuned, TrainConfig(epochs=1, batch_size=64, max_steps=1, seed=4, init=str(first)), noisy,
+          progress=False)
+    assert load_checkpoint(tuned)[1].model_config == noisy
+    with pytest.raises(TrainingError, match='may change only'):
+        train('nidm', data, tmp_path / 'x.pt', TrainConfig(epochs=1, batch_size=64, max_steps=1, init=str(first)),
+              dataclasses.replace(base, mask_merger_behind=not base.mask_merger_behind), progress=False)
+    assert not (tmp_path / 'x.pt').exists()
 
 
 def test_train_command_fine_tunes_with_the_checkpoints_configuration_and_refuses_another_model(

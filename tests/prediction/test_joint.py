@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from nidm_ros.configuration import ConfigError
 from nidm_ros.data.features import scene_features, standardize, state_channels
 from nidm_ros.evaluation.closed_loop import SimulatorPolicy
 from nidm_ros.learning.checkpoint import load_checkpoint
@@ -67,6 +68,33 @@ def test_the_compiled_rollout_is_the_models_own_act(shipped, name, steps):
     if name == 'nidm':
         np.testing.assert_allclose(fast.attention, slow.attention, atol=1e-4)
         assert fast.network_steps < len(fast.rows) * HORIZON  # the network is skipped where the merger is masked
+
+
+@pytest.mark.parametrize('steps', [90, 140])
+def test_nidms_merger_logit_noise_is_the_same_compiled_or_in_torch_and_spreads_the_yielding(shipped, steps):
+    trained, info = shipped['nidm']
+    config, state, drivers, prev = traffic_at(steps)
+    driven = followers(state, drivers, config)
+    history = np.random.default_rng(steps).normal(size=(int(driven.sum()), 30, 13))
+    results = {}
+    for noise in (0.0, 3.0):
+        policy = type(trained)(dataclasses.replace(trained.config, merger_logit_noise=noise), info.scaler).eval()
+        policy.load_state_dict(trained.state_dict())
+        for compiled in (True, False):
+            results[noise, compiled] = joint_rollout(policy, info.scaler, state, drivers, prev, driven, history, 8,
+                                                     HORIZON, config, generator=torch.Generator().manual_seed(5),
+                                                     compiled=compiled)
+    for noise in (0.0, 3.0):
+        fast, slow = results[noise, True], results[noise, False]
+        assert (fast.path, slow.path) == ('compiled', 'act')
+        np.testing.assert_allclose(fast.attention, slow.attention, atol=1e-4)
+        np.testing.assert_allclose(fast.position, slow.position, atol=2e-3)
+    # the offset is drawn once per rollout: the samples of a driver differ in how much they attend to the merger
+    quiet, noisy = (results[noise, True].attention[..., 1].reshape(8, -1, HORIZON)  # (K, drivers, horizon)
+                    for noise in (0.0, 3.0))
+    assert noisy.std(axis=0).mean() > quiet.std(axis=0).mean()
+    with pytest.raises(ConfigError, match='merger_logit_noise'):
+        dataclasses.replace(trained.config, merger_logit_noise=-1.0)
 
 
 def test_a_changed_weight_changes_the_compiled_prediction_at_once(shipped):
