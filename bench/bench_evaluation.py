@@ -5,8 +5,9 @@ Run: .venv/bin/python bench/bench_evaluation.py [--models nidm cvae ...] [--full
 
 Times `run_closed_loop` over the paper's protocol (210 drivers × 10 traces, 100 steps, every
 trace and driver of the model in one batch, on one thread) for each model on the path the
-evaluation uses (compiled where the model exports its step), and as the baseline in the same
-run its `act` in torch at every step. Target (issue 11): ≤ 1 s for every model's 2100 rollouts.
+evaluation uses (compiled where the model exports its step, except a baseline above
+joint.DENSE_COMPILED_MAX_ROWS rows: bench/bench_gemm.py), and as the baseline in the same run
+its `act` in torch at every step. Target (issue 11): ≤ 1 s for every model's 2100 rollouts.
 With `--full` it also times the whole default `nidm evaluate` into runs/bench/eval (target: under
 10 minutes on this 2-core machine).
 """
@@ -31,12 +32,15 @@ TARGET_S = 1.0
 FULL_TARGET_S = 600.0
 
 
-def timed(policy, info, protocol, episodes, compiled: bool) -> float:
-    """Seconds of one run of the protocol, the policy compiled or acting in torch."""
+def timed(policy, info, protocol, episodes, compiled: bool, paths: set[str] | None = None) -> float:
+    """Seconds of one run of the protocol, the policy compiled or acting in torch (the paths taken into `paths`)."""
     original = joint.joint_rollout
 
     def rollout(*args, **kwargs):
-        return original(*args, **{**kwargs, 'compiled': compiled})
+        result = original(*args, **{**kwargs, 'compiled': compiled})
+        if paths is not None:
+            paths.add(result.path)
+        return result
 
     import nidm_ros.evaluation.closed_loop as closed_loop
     closed_loop.joint_rollout = rollout
@@ -69,11 +73,14 @@ def main() -> None:
             print(f'{model}: no {path}, skipped')
             continue
         policy, info = load_checkpoint(path)
-        fast = timed(policy, info, protocol, episodes, compiled=True)
+        paths: set[str] = set()
+        fast = timed(policy, info, protocol, episodes, compiled=True, paths=paths)
         slow = timed(policy, info, protocol, episodes, compiled=False) if model not in ('lstm',) else fast
-        figures['models'][model] = {'seconds': fast, 'act_seconds': slow}
-        print(f'{model:>10}: {figures["rollouts"]} rollouts in {fast:6.2f} s (target ≤ {TARGET_S:g} s: '
-              f'{"met" if fast <= TARGET_S else "MISSED"}); act path {slow:6.2f} s ({fast / slow:.2f}x)')
+        path = '+'.join(sorted(paths))
+        figures['models'][model] = {'seconds': fast, 'act_seconds': slow, 'path': path}
+        print(f'{model:>10}: {figures["rollouts"]} rollouts in {fast:6.2f} s on the {path} path (target ≤ '
+              f'{TARGET_S:g} s: {"met" if fast <= TARGET_S else "MISSED"}); act path {slow:6.2f} s '
+              f'({fast / slow:.2f}x)')
     if args.full:
         started = time.perf_counter()
         subprocess.run([sys.executable, '-m', 'nidm_ros.cli', 'evaluate', '--out', 'runs/bench/eval/results.md'],

@@ -27,6 +27,7 @@ BENCHES = {
     'training': ['bench/bench_training.py'],
     'ros_latency': ['bench/bench_ros_latency.py'],
     'ros_latency_50': ['bench/bench_ros_latency.py', '--vehicles', '50'],
+    'gemm': ['bench/bench_gemm.py'],
 }
 FOLDER = common.ROOT / 'runs' / 'bench'
 
@@ -89,13 +90,27 @@ def inference_section(f: dict) -> list[str]:
 
 
 def evaluation_section(f: dict) -> list[str]:
-    rows = [[m, f'{r["seconds"]:.2f}', f'{r["act_seconds"]:.2f}'] for m, r in f['models'].items()]
+    rows = [[m, r.get('path', '–'), f'{r["seconds"]:.2f}', f'{r["act_seconds"]:.2f}'] for m, r in f['models'].items()]
     text = ['## Evaluation', '', f'`.venv/bin/python bench/bench_evaluation.py` — {f["rollouts"]} closed-loop '
-            'rollouts of 10 s per model on one thread (target ≤ 1 s each).', '',
-            *_table(['model', 'seconds', 'act path seconds (baseline)'], rows)]
+            'rollouts of 10 s per model on one thread (target ≤ 1 s each), on the path the evaluation takes.', '',
+            *_table(['model', 'path', 'seconds', 'act path seconds (baseline)'], rows)]
     if 'full_evaluate_s' in f:
         text += [f'The whole default `nidm evaluate`: {f["full_evaluate_s"] / 60:.1f} min (target ≤ 10 min).', '']
     return text
+
+
+def gemm_section(f: dict) -> list[str]:
+    """Tabulate the step network's products in numba and torch, and the rows where the baselines leave the compiled loop."""
+    network = [[r['rows'], f'{r["compiled_gflops"]:.1f}', f'{r["torch_gflops"]:.1f}'] for r in f['network']]
+    rollouts = [[model, r['rows'], f'{r["compiled_ms"]:.1f}', f'{r["act_ms"]:.1f}',
+                 f'{r["compiled_ms"] / r["act_ms"]:.2f}', r['default_path']]
+                for model, rows in f['rollouts'].items() for r in rows]
+    return ['## The compiled loop against torch', '', '`.venv/bin/python bench/bench_gemm.py` — the step network '
+            '(13 → 128 → 128 → 2) on one thread, numba\'s np.dot (scipy\'s OpenBLAS) against torch [GFLOP/s]:', '',
+            *_table(['rows', 'compiled', 'torch'], network),
+            "and 5 s joint rollouts of the baselines, compiled (forced) against torch's `act` [ms]; the default "
+            f'takes the compiled loop up to {f["dense_compiled_max_rows"]} rows:', '',
+            *_table(['model', 'rows', 'compiled', 'torch', 'ratio', 'default path'], rollouts)]
 
 
 def training_section(f: dict) -> list[str]:
@@ -176,7 +191,7 @@ def main() -> None:
              f'{machine.get("matmul_peak_gflops_1_thread", "?")} GFLOP/s. Timings move with the load of a shared '
              'machine; the ratios to a baseline measured in the same run move less.', '']
     sections = {'simulator': simulator_section, 'inference': inference_section, 'evaluation': evaluation_section,
-                'training': training_section}
+                'gemm': gemm_section, 'training': training_section}
     for name, section in sections.items():
         if name in figures:
             lines += section(figures[name])

@@ -371,6 +371,7 @@ class NIDM(LatentRolloutPolicy):
     """The Neural Intelligent Driver Model."""
 
     model_name = 'nidm'
+    step_network_on_every_row = False
 
     def __init__(self, config: NIDMConfig, scaler: Scaler):
         super().__init__(config, scaler)

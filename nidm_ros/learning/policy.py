@@ -138,6 +138,9 @@ class DriverPolicy(nn.Module):
     """Base class of NIDM, the baselines and the Bayesian filter."""
 
     model_name: str = 'policy'
+    step_network_on_every_row: bool = True
+    """Whether the exported step network runs for every rollout at every step (NIDM's runs only where
+    the merger can be followed): the rollout then picks the compiled loop or torch by the row count."""
 
     def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None,
               generator: torch.Generator | None = None, channels: torch.Tensor | None = None) -> Any:

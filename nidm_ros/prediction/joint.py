@@ -14,6 +14,11 @@ and head, the whole rollout is one compiled call (`nidm_ros.prediction.kernel.ro
 with driver parameters for the world's own model, the world drives its rows; otherwise `act`
 runs in torch at every step between two compiled calls. Tests hold the three equal where they
 overlap.
+
+A step network that runs for every row (the baselines') multiplies (rows, 128) by (128, 128) at
+every step; in the compiled loop that is numba's BLAS (scipy's OpenBLAS), which on one thread
+reached 10-15 GFLOP/s at these shapes where torch's own GEMM reached 25-33 on the same machine
+(bench/bench_gemm.py). Above DENSE_COMPILED_MAX_ROWS rows such a policy therefore acts in torch.
 """
 
 from __future__ import annotations
@@ -36,8 +41,15 @@ from nidm_ros.sim.config import SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.world import neighbour_array, TrafficState
 
-__all__ = ['AUTHORS_COLLISION_DISTANCE', 'JointRollout', 'Scripts', 'feature_scale', 'joint_rollout', 'no_scripts',
-           'warm_up']
+DENSE_COMPILED_MAX_ROWS = 800
+"""The most rows for which a policy whose step network runs for every row still takes the compiled loop.
+Measured on a 2-core AMD EPYC (bench/bench_gemm.py): the paths took as long at 300-1200 rows,
+depending on the model and the run; at 2400 rows torch's was 1.05-1.7x faster (the closed-loop
+protocol runs 2100). NIDM's network runs only where the merger can be followed: it always takes
+the compiled loop."""
+
+__all__ = ['AUTHORS_COLLISION_DISTANCE', 'DENSE_COMPILED_MAX_ROWS', 'JointRollout', 'Scripts', 'feature_scale',
+           'joint_rollout', 'no_scripts', 'warm_up']
 
 
 @dataclass
@@ -141,7 +153,8 @@ def joint_rollout(policy: DriverPolicy, scaler: Scaler | None, state: TrafficSta
     :param generator: the source of the policy's random draws (None: torch's global generator).
     :param progress: a label to show a progress bar with (the step-by-step path only).
     :param safety: compute headway and close_call (False leaves them zero: faster, for the predictor).
-    :param compiled: let a policy that exports its step run inside the compiled loop (False: `act`).
+    :param compiled: let a policy that exports its step run inside the compiled loop where that is the
+        faster path (False: `act`; see DENSE_COMPILED_MAX_ROWS).
     :param history_channels: (B, H_hist, len(TRACK_CHANNELS)) the same histories as raw channels, for
         policies that read them (`begin`'s channels; the unobservable ones are zeroed here).
     :param world_parameters: (E·K, V, len(DRIVER_PARAMETERS)) the parameters of the drivers the world
@@ -166,6 +179,7 @@ def joint_rollout(policy: DriverPolicy, scaler: Scaler | None, state: TrafficSta
         begun = policy.begin(torch.as_tensor(history, dtype=dtype), k, generator=generator,
                              channels=channels) if n_rows else None
         own_parameters = policy.world_parameters(begun) if n_rows else None
+        compiled = compiled and not (policy.step_network_on_every_row and n_rows > DENSE_COMPILED_MAX_ROWS)
         step = policy.compiled(begun, horizon) if compiled and n_rows and own_parameters is None else None
         if not n_rows or own_parameters is not None:  # the world's own drivers (with the policy's parameters)
             if n_rows:

@@ -11,7 +11,7 @@ from nidm_ros.data.features import scene_features, standardize, state_channels
 from nidm_ros.evaluation.closed_loop import SimulatorPolicy
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.policy import Action, DriverPolicy
-from nidm_ros.prediction import kernel
+from nidm_ros.prediction import joint, kernel
 from nidm_ros.prediction.joint import feature_scale, joint_rollout, no_scripts
 from nidm_ros.prediction.scene import MergePlan
 from nidm_ros.prediction.service import ModelOutputError, PredictorConfig, ScenePredictor
@@ -68,6 +68,24 @@ def test_the_compiled_rollout_is_the_models_own_act(shipped, name, steps):
     if name == 'nidm':
         np.testing.assert_allclose(fast.attention, slow.attention, atol=1e-4)
         assert fast.network_steps < len(fast.rows) * HORIZON  # the network is skipped where the merger is masked
+
+
+@pytest.mark.parametrize('name', COMPILED_MODELS)
+def test_a_dense_step_network_acts_in_torch_above_the_row_limit_with_the_same_prediction(shipped, name, monkeypatch):
+    # numba's one-thread GEMM is slower than torch's at large batches (bench/bench_gemm.py): a policy whose
+    # network runs for every row leaves the compiled loop above the limit; NIDM's runs only for a few rows
+    policy, info = shipped[name]
+    config, state, drivers, prev = traffic_at(90)
+    driven = followers(state, drivers, config)
+    history = np.random.default_rng(2).normal(size=(int(driven.sum()), 30, 13))
+    results = {}
+    for limit in (1 << 30, 4):
+        monkeypatch.setattr(joint, 'DENSE_COMPILED_MAX_ROWS', limit)
+        results[limit] = joint_rollout(policy, info.scaler, state, drivers, prev, driven, history, 4, HORIZON, config,
+                                       generator=torch.Generator().manual_seed(5))
+    assert results[1 << 30].path == 'compiled'
+    assert results[4].path == ('compiled' if name == 'nidm' else 'act')
+    np.testing.assert_allclose(results[4].position, results[1 << 30].position, atol=2e-3)
 
 
 @pytest.mark.parametrize('steps', [90, 140])
