@@ -111,7 +111,9 @@ def main() -> None:
     for rows in NETWORK_ROWS:
         r = network_rates(rows)
         figures['network'].append(r)
-        print(f'  {rows:5d} rows: compiled (numba np.dot) {r["compiled_gflops"]:5.1f}, torch {r["torch_gflops"]:5.1f}')
+        print(f'  {rows:5d} rows: compiled (numba np.dot) {r["compiled_gflops"]:5.1f} '
+              f'({100 * common.peak_share(1e9 * r["compiled_gflops"], info):.0f} % of the matmul peak), '
+              f'torch {r["torch_gflops"]:5.1f} ({100 * common.peak_share(1e9 * r["torch_gflops"], info):.0f} %)')
     world = scene()
     for model in MODELS:
         figures['rollouts'][model] = []

@@ -101,12 +101,15 @@ def evaluation_section(f: dict) -> list[str]:
 
 def gemm_section(f: dict) -> list[str]:
     """Tabulate the step network's products in numba and torch, and the rows where the baselines leave the compiled loop."""
-    network = [[r['rows'], f'{r["compiled_gflops"]:.1f}', f'{r["torch_gflops"]:.1f}'] for r in f['network']]
+    peak = f['machine']['matmul_peak_gflops_1_thread']
+    network = [[r['rows'], f'{r["compiled_gflops"]:.1f} ({100 * r["compiled_gflops"] / peak:.0f} %)',
+                f'{r["torch_gflops"]:.1f} ({100 * r["torch_gflops"] / peak:.0f} %)'] for r in f['network']]
     rollouts = [[model, r['rows'], f'{r["compiled_ms"]:.1f}', f'{r["act_ms"]:.1f}',
                  f'{r["compiled_ms"] / r["act_ms"]:.2f}', r['default_path']]
                 for model, rows in f['rollouts'].items() for r in rows]
     return ['## The compiled loop against torch', '', '`.venv/bin/python bench/bench_gemm.py` — the step network '
-            '(13 → 128 → 128 → 2) on one thread, numba\'s np.dot (scipy\'s OpenBLAS) against torch [GFLOP/s]:', '',
+            '(13 → 128 → 128 → 2) on one thread, numba\'s np.dot (scipy\'s OpenBLAS) against torch [GFLOP/s, share of '
+            'the matmul peak]:', '',
             *_table(['rows', 'compiled', 'torch'], network),
             "and 5 s joint rollouts of the baselines, compiled (forced) against torch's `act` [ms]; the default "
             f'takes the compiled loop up to {f["dense_compiled_max_rows"]} rows:', '',
