@@ -46,6 +46,8 @@ def timed(policy, info, protocol, episodes, compiled: bool, paths: set[str] | No
     closed_loop.joint_rollout = rollout
     try:
         run_closed_loop(policy, info.scaler, info.sim_config, replace(protocol, trajectories=10), episodes[:3])
+        if paths is not None:
+            paths.clear()  # the warm-up's few rows may take another path than the timed run's
         started = time.perf_counter()
         run_closed_loop(policy, info.scaler, info.sim_config, protocol, episodes)
         return time.perf_counter() - started

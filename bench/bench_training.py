@@ -28,7 +28,7 @@ ROOT = common.ROOT
 import torch  # noqa: E402
 
 from nidm_ros.configuration import ConfigError  # noqa: E402
-from nidm_ros.data.dataset import Dataset  # noqa: E402
+from nidm_ros.data.dataset import Dataset, DatasetError  # noqa: E402
 from nidm_ros.learning.batches import WindowData  # noqa: E402
 from nidm_ros.learning.checkpoint import CheckpointError, read_checkpoint  # noqa: E402
 from nidm_ros.learning.objective import LossContext, Objective  # noqa: E402
@@ -59,7 +59,11 @@ def main() -> int:
         print(f'({error}; using the default training configuration)')
         shipped, config = None, TrainConfig()
     torch.set_num_threads(config.threads)
-    dataset = Dataset.load(args.dataset)
+    try:
+        dataset = Dataset.load(args.dataset)
+    except DatasetError as error:
+        print(f'bench_training: {error}', file=sys.stderr)
+        return 2
     data = WindowData(dataset)
     n_train, n_val = len(data.train_index), len(data.val_index)
     print(f'{args.model}: {n_train} training / {n_val} validation windows, batch {config.batch_size}, '

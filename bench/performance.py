@@ -36,7 +36,11 @@ def run_all(names: list[str]) -> None:
     for name in names:
         command = [sys.executable, *BENCHES[name], '--json', str(FOLDER / f'{name}.json')]
         print('$', ' '.join(command[1:]), flush=True)
-        subprocess.run(command, cwd=common.ROOT, check=True)
+        done = subprocess.run(command, cwd=common.ROOT)
+        if done.returncode:
+            print(f'performance: {" ".join(command[1:])} failed (exit {done.returncode}); the page is not written',
+                  file=sys.stderr)
+            sys.exit(2)
 
 
 def load() -> dict:
@@ -100,7 +104,7 @@ def evaluation_section(f: dict) -> list[str]:
 
 
 def gemm_section(f: dict) -> list[str]:
-    """Tabulate the step network's products in numba and torch, and the rows where the baselines leave the compiled loop."""
+    """Tabulate the step network's products in numba and torch, and where the baselines leave the compiled loop."""
     peak = f['machine']['matmul_peak_gflops_1_thread']
     network = [[r['rows'], f'{r["compiled_gflops"]:.1f} ({100 * r["compiled_gflops"] / peak:.0f} %)',
                 f'{r["torch_gflops"]:.1f} ({100 * r["torch_gflops"] / peak:.0f} %)'] for r in f['network']]
@@ -108,7 +112,7 @@ def gemm_section(f: dict) -> list[str]:
                  f'{r["compiled_ms"] / r["act_ms"]:.2f}', r['default_path']]
                 for model, rows in f['rollouts'].items() for r in rows]
     return ['## The compiled loop against torch', '', '`.venv/bin/python bench/bench_gemm.py` — the step network '
-            '(13 → 128 → 128 → 2) on one thread, numba\'s np.dot (scipy\'s OpenBLAS) against torch [GFLOP/s, share of '
+            "(13 → 128 → 128 → 2) on one thread, numba's np.dot (scipy's OpenBLAS) against torch [GFLOP/s, share of "
             'the matmul peak]:', '',
             *_table(['rows', 'compiled', 'torch'], network),
             "and 5 s joint rollouts of the baselines, compiled (forced) against torch's `act` [ms]; the default "
