@@ -6,16 +6,16 @@ Run: .venv/bin/python bench/bench_inference.py [--quick] [--json runs/bench/infe
 Times `ScenePredictor.predict` (what the predictor node runs between receiving a scene and
 publishing) on scenes of one simulated episode during the merge: V main-road followers predicted
 jointly behind the lead, and the on-ramp car reacting through the world's driver; the 30 scenes
-before the timed ones fill the histories. Each model runs the path the node uses (compiled where
-the model exports its step, except a baseline above joint.DENSE_COMPILED_MAX_ROWS rows) and, as
-the baseline in the same run, its `act` in torch at every step (`fused: false`). Rows: 6
-vehicles × K = 1 … 1000 samples, and V = 6 … 200 vehicles × 20 samples, 5 s horizon. Targets (issue 11), p50 on one core: 6 × 20: NIDM ≤ 1.5 ms, every other
-model ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms. The FLOPs of a prediction, against the measured matmul
-peak: the torch operations it runs (FlopCounterMode, and every LSTM layer's 8·hidden·(inputs +
-hidden) per row and time step, which that does not count), and the compiled step network's products
-per row-step it ran (NIDM skips it where the merger is masked). The LSTM re-encodes its 30-step
-window at every step, as the authors' lstm_vehicle.py does: about 26 GFLOP per 6 × 20 prediction,
-so no implementation reaches 5 ms on a core of about 100 GFLOP/s.
+before the timed ones fill the histories. Each model runs the path the node uses (compiled where the
+model exports its step, except a baseline above joint.DENSE_COMPILED_MAX_ROWS rows) and, as the
+baseline in the same run, its `act` in torch at every step (`fused: false`). Rows: 6 vehicles × K =
+1 … 1000 samples, and V = 6 … 200 vehicles × 20 samples, 5 s horizon. Targets (issue 11), p50 on one
+core: 6 × 20: NIDM ≤ 1.5 ms, every other model ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms. The FLOPs of a
+prediction, against the measured matmul peak: the torch operations it runs (FlopCounterMode, and
+every LSTM layer's 8·hidden·(inputs + hidden) per row and time step, which that does not count), and
+the compiled step network's products per row-step it ran (NIDM skips it where the merger is masked).
+The LSTM re-encodes its 30-step window at every step, as the authors' lstm_vehicle.py does: about 26
+GFLOP per 6 × 20 prediction, so no implementation reaches 5 ms on a core of about 100 GFLOP/s.
 """
 
 from __future__ import annotations
