@@ -47,7 +47,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the source tree
 
-TARGET_P99_MS = 25.0
+TARGETS_P99_MS = {6: 10.0, 50: 25.0}
+"""Issue 11's end-to-end p99 targets by the vehicles in the scene (x 20 samples); larger scenes are held to 50's."""
 RATES = (1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)
 STREAM_SECONDS = 20.0
 """Length of each 10 Hz stream (200 scenes)."""
@@ -380,8 +381,10 @@ def main() -> int:
           f'Fast DDS: {results["fastdds"]}')
     print(f'end-to-end latency (scene published -> prediction received), {lat["count"]} scenes: '
           f'p50 {lat["p50"]:.1f} ms, p99 {lat["p99"]:.1f} ms, max {lat["max"]:.1f} ms')
-    print(f'  target p99 <= {TARGET_P99_MS:g} ms: p99 / target = {lat["p99"] / TARGET_P99_MS:.2f}'
-          f' ({"met" if lat["p99"] <= TARGET_P99_MS else "NOT met"})')
+    target = next((ms for vehicles, ms in sorted(TARGETS_P99_MS.items()) if args.vehicles <= vehicles),
+                  TARGETS_P99_MS[max(TARGETS_P99_MS)])
+    print(f'  target p99 <= {target:g} ms: p99 / target = {lat["p99"] / target:.2f}'
+          f' ({"met" if lat["p99"] <= target else "NOT met"})')
     print(f'  the node\'s compute_time p50 {node_ms["p50"]:.1f} ms; the core\'s predict() alone p50 '
           f'{core_ms["p50"]:.1f} ms, p99 {core_ms["p99"]:.1f} ms (DDS and the node add '
           f'{lat["p50"] - core_ms["p50"]:.1f} ms at p50, end-to-end / core = {lat["p50"] / core_ms["p50"]:.2f})')
