@@ -17,7 +17,7 @@ overlap.
 
 A step network that runs for every row (the baselines') multiplies (rows, 128) by (128, 128) at
 every step; in the compiled loop that is numba's BLAS (scipy's OpenBLAS), which on one thread
-reached 10-15 GFLOP/s at these shapes where torch's own GEMM reached 25-33 on the same machine
+reached 13-14 GFLOP/s at these shapes where torch's own GEMM reached 18-25 on the same machine
 (bench/bench_gemm.py). Above DENSE_COMPILED_MAX_ROWS rows such a policy therefore acts in torch.
 """
 
