@@ -92,8 +92,8 @@ class PredictorConfig(Validated):
     (ψ = 0.5 parameters in every sample)."""
     fused: bool = True
     """Run the joint rollout as one compiled loop where the model exports its step (NIDM, CVAE, MLP,
-    Latent-MLP; nidm_ros.prediction.kernel) and that is the faster path (the baselines above 800 rows
-    act in torch: joint.DENSE_COMPILED_MAX_ROWS); false: the model's `act` in torch at every step."""
+    Latent-MLP; nidm_ros.prediction.kernel) and that is the faster path (a baseline above
+    joint.DENSE_COMPILED_MAX_ROWS rows acts in torch); false: the model's `act` in torch at every step."""
 
     def validate(self) -> 'PredictorConfig':
         """Raise ConfigError (naming the setting and its limit) for settings that cannot predict."""
