@@ -21,3 +21,16 @@ def test_cached_kernels_are_dropped_when_any_kernel_source_changes_and_kept_othe
     assert purge_stale(tmp_path) == 0  # not a kernel source
     (tmp_path / 'world.py').write_text('import numba\n# the callee changed\n')
     assert purge_stale(tmp_path) == 2 and not cache_files()  # the caller's cache held the old callee
+
+
+def test_no_kernel_is_a_cached_numba_gufunc():
+    # a cached gufunc is two cache files (kernel and wrapper); written by two processes at once (a demo's nodes
+    # on a fresh checkout) they can disagree on the kernel's name, and every later load calls a null pointer
+    # (numba issue 10128): the nodes ended with SIGSEGV. Arrays of drivers use compiled loops instead.
+    from pathlib import Path
+    import re
+
+    package = Path(__file__).resolve().parents[1] / 'nidm_ros'
+    cached_gufuncs = [str(path.relative_to(package)) for path in package.rglob('*.py')
+                      if re.search(r'guvectorize\([^@]*cache\s*=\s*True', path.read_text(encoding='utf-8'))]
+    assert not cached_gufuncs

@@ -8,7 +8,7 @@ parameters of one driver are therefore correlated through ψ but not identical i
 The prior's map is written once, as scalar code: `beta_shapes` (the Beta shapes of ψ̃ given ψ) and
 `parameter_value` (λ given ψ̃), compiled with numba for compiled callers (the Bayesian filter,
 `nidm_ros.learning.idm_filter`); `beta_shape_arrays` and `parameter_values` are the same functions
-as numpy (g)ufuncs compiled from the same source, for arrays of drivers.
+over arrays of drivers, compiled from the same source.
 """
 
 from __future__ import annotations
@@ -50,9 +50,16 @@ def parameter_value(psi_tilde: float, timid: float, aggressive: float) -> float:
 _F8 = numba.float64
 
 
-@numba.guvectorize([(_F8, _F8, _F8[:], _F8[:])], '(),()->(),()', cache=True)
-def _beta_shapes_gufunc(psi, precision, a, b):  # (n,) ψ -> (n,) a and (n,) b
-    a[0], b[0] = beta_shapes(psi, precision)
+# A loop, not a numba gufunc: a gufunc's cache is two files (kernel and wrapper), and when two processes
+# write them (a demo's nodes starting together on a fresh checkout) their names can disagree, after which
+# every process that loads them calls a null pointer (numba issue 10128; seen as the demo's nodes ending with
+# SIGSEGV). A plain compiled function's cache is one entry.
+@numba.njit(cache=True, error_model='numpy')
+def _beta_shapes_of(psi: NDArray, precision: float) -> tuple[NDArray, NDArray]:
+    a, b = np.empty_like(psi), np.empty_like(psi)  # (n,) ψ -> (n,) a and (n,) b
+    for i in range(psi.shape[0]):
+        a[i], b[i] = beta_shapes(psi[i], precision)
+    return a, b
 
 
 _parameter_value_ufunc = numba.vectorize([_F8(_F8, _F8, _F8)], cache=True)(parameter_value.py_func)
@@ -60,7 +67,9 @@ _parameter_value_ufunc = numba.vectorize([_F8(_F8, _F8, _F8)], cache=True)(param
 
 def beta_shape_arrays(psi: ArrayLike, precision: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """`beta_shapes` of every ψ of an array: the arrays (a, b), shaped as ψ."""
-    return _beta_shapes_gufunc(np.asarray(psi, dtype=np.float64), float(precision))
+    psi = np.asarray(psi, dtype=np.float64)
+    a, b = _beta_shapes_of(np.ascontiguousarray(psi).reshape(-1), float(precision))
+    return a.reshape(psi.shape), b.reshape(psi.shape)
 
 
 def parameter_values(psi_tilde: ArrayLike, timid: ArrayLike, aggressive: ArrayLike) -> NDArray[np.float64]:
