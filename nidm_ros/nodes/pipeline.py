@@ -72,9 +72,12 @@ def node_command(name: str, parameters: dict[str, Any], ros2: str | None = None)
     Return the command line of a node.
 
     It is `ros2 run nidm_ros <name> --ros-args ...` when a ros2 command is given (as the README
-    starts nodes), else this interpreter's `python -m nidm_ros.nodes.<name>`.
+    starts nodes), else this interpreter's `python -P -m nidm_ros.nodes.<name>`: -P keeps the working
+    directory off the path, so that the nodes run the copy of nidm_ros on PYTHONPATH (the caller's),
+    with the kernels setup.sh compiled into its cache, not a checkout they were started in, whose
+    cache the nodes would all compile at once.
     """
-    start = [ros2, 'run', 'nidm_ros', name] if ros2 else [sys.executable, '-m', f'nidm_ros.nodes.{name}']
+    start = [ros2, 'run', 'nidm_ros', name] if ros2 else [sys.executable, '-P', '-m', f'nidm_ros.nodes.{name}']
     return start + ros_arguments(parameters)
 
 
