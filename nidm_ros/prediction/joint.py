@@ -135,7 +135,8 @@ def joint_rollout(policy: DriverPolicy, scaler: Scaler | None, state: TrafficSta
                   samples: int, horizon: int, sim_config: SimConfig, scripts: Scripts | None = None,
                   generator: torch.Generator | None = None, progress: str | None = None, safety: bool = True,
                   compiled: bool = True, history_channels: NDArray[np.float64] | None = None,
-                  world_parameters: NDArray[np.float64] | None = None) -> JointRollout:
+                  world_parameters: NDArray[np.float64] | None = None,
+                  policy_parameters_in_world: bool = False) -> JointRollout:
     """
     Roll a scene forward with the policy driving the `driven` vehicles, K samples each.
 
@@ -159,6 +160,9 @@ def joint_rollout(policy: DriverPolicy, scaler: Scaler | None, state: TrafficSta
         policies that read them (`begin`'s channels; the unobservable ones are zeroed here).
     :param world_parameters: (E·K, V, len(DRIVER_PARAMETERS)) the parameters of the drivers the world
         drives in each sampled world (e.g. a merger drawn per sample); default: `drivers`' in every sample.
+    :param policy_parameters_in_world: where the policy has θ_IDM (`idm_parameters`), the world sees each
+        of its rows with that row's θ_IDM instead of `drivers`' (the world never drives those rows, but an
+        on-ramp car's MOBIL judges with them how the follower it would cut in front of would brake).
     :return: the trajectories and the policy's outputs.
     """
     k = int(samples)
@@ -179,6 +183,10 @@ def joint_rollout(policy: DriverPolicy, scaler: Scaler | None, state: TrafficSta
         begun = policy.begin(torch.as_tensor(history, dtype=dtype), k, generator=generator,
                              channels=channels) if n_rows else None
         own_parameters = policy.world_parameters(begun) if n_rows else None
+        if n_rows and policy_parameters_in_world and own_parameters is None:
+            theta = policy.idm_parameters(begun)  # (N, 5) or None
+            if theta is not None:
+                traffic.params[rows.world, rows.slot, :theta.shape[1]] = theta.double().numpy()
         compiled = compiled and not (policy.step_network_on_every_row and n_rows > DENSE_COMPILED_MAX_ROWS)
         step = policy.compiled(begun, horizon) if compiled and n_rows and own_parameters is None else None
         if not n_rows or own_parameters is not None:  # the world's own drivers (with the policy's parameters)
@@ -227,7 +235,7 @@ def _sampled_worlds(state: TrafficState, drivers: Drivers, prev_accel: NDArray[n
         merge_state=repeat(state.merge_state, np.int8), attended=repeat(state.attended, np.int64),
         exists=repeat(drivers.exists, np.bool_), length=repeat(drivers.length, np.float64),
         params=repeat(drivers.parameter_matrix, np.float64) if world_parameters is None
-        else np.ascontiguousarray(world_parameters, dtype=np.float64))
+        else np.array(world_parameters, dtype=np.float64, order='C'))  # a copy: the policy may write its rows
     neighbours = repeat(neighbour_array(state, drivers, sim_config), np.int64)
     return traffic, neighbours, repeat(prev_accel, np.float64)
 

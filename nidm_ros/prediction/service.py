@@ -90,6 +90,9 @@ class PredictorConfig(Validated):
     """The driver of an on-ramp or merging vehicle without a plan: 'prior' (each sample draws the driver
     from the world's prior, so the samples span the merge times a planner must expect) or 'mid_range'
     (ψ = 0.5 parameters in every sample)."""
+    model_parameters_in_world: bool = True
+    """An on-ramp car's MOBIL judges how a model-driven follower would brake for it with that sample's
+    θ_IDM from the model (NIDM), instead of mid-range parameters; models without θ_IDM always use mid-range."""
     fused: bool = True
     """Run the joint rollout as one compiled loop where the model exports its step (NIDM, CVAE, MLP,
     Latent-MLP; nidm_ros.prediction.kernel) and that is the faster path (a baseline above
@@ -466,7 +469,8 @@ def predict_prepared(predictors: list[ScenePredictor], prepared: list[PreparedSc
         joint = joint_rollout(first.policy, first.scaler, state, drivers, prev, driven, history, k, horizon,
                               first.sim_config, scripts, generator=generator, safety=False,
                               compiled=first.config.fused, history_channels=histories,
-                              world_parameters=world_parameters)
+                              world_parameters=world_parameters,
+                              policy_parameters_in_world=first.config.model_parameters_in_world)
         if joint.invalid.any():
             raise ModelOutputError(f'{first.model_name} gave non-finite accelerations in '
                                    f'{int((joint.invalid > 0).sum())} of {joint.invalid.shape[0]} sampled rollouts; '

@@ -79,7 +79,7 @@ def test_predictor_parameters_cover_its_config():
     node = FakeNode({'samples': 7})
     assert declare_config(node, PredictorConfig) == PredictorConfig(samples=7)
     assert set(node.declared) == {'model', 'checkpoint', 'samples', 'horizon_steps', 'max_vehicles', 'seed',
-                                  'merger_driver', 'fused'}
+                                  'merger_driver', 'model_parameters_in_world', 'fused'}
     assert '1 to 1000' in node.declared['samples'][1].description  # the limits are in the description
 
 

@@ -115,6 +115,31 @@ def test_nidms_merger_logit_noise_is_the_same_compiled_or_in_torch_and_spreads_t
         dataclasses.replace(trained.config, merger_logit_noise=-1.0)
 
 
+@pytest.mark.parametrize('compiled', [True, False])
+def test_an_on_ramp_cars_mobil_judges_a_model_follower_with_the_models_own_parameters(shipped, compiled):
+    # policy_parameters_in_world is the same as handing the world each row's sampled theta_IDM by hand;
+    # the world never drives those rows, so the only change is how an on-ramp car expects them to brake
+    policy, info = shipped['nidm']
+    config, state, drivers, prev = traffic_at(30, episodes=16)
+    driven = followers(state, drivers, config)
+    history = np.random.default_rng(1).normal(size=(int(driven.sum()), 30, 13))
+    k = 4
+
+    def rollout(in_world: bool, world_parameters=None):
+        return joint_rollout(policy, info.scaler, state, drivers, prev, driven, history, k, HORIZON, config,
+                             generator=torch.Generator().manual_seed(5), compiled=compiled,
+                             world_parameters=world_parameters, policy_parameters_in_world=in_world)
+
+    assumed, own = rollout(False), rollout(True)
+    by_hand = np.repeat(drivers.parameter_matrix, k, axis=0)  # (E·K, V, 8)
+    by_hand[own.rows, own.cols, :5] = own.idm_parameters
+    handed = rollout(False, by_hand)
+    for field in ('position', 'lateral'):
+        np.testing.assert_array_equal(getattr(own, field), getattr(handed, field), err_msg=field)
+    on_ramp = np.repeat(drivers.starts_on_ramp & drivers.exists, k, axis=0)  # (E·K, V)
+    assert np.abs(assumed.lateral - own.lateral).max(axis=1)[on_ramp].max() > 0.5  # some merge moved: the test bites
+
+
 def test_a_changed_weight_changes_the_compiled_prediction_at_once(shipped):
     # nothing is cached on the module: the export reads the weights of this call
     policy, info = shipped['nidm']
