@@ -6,16 +6,18 @@ Run: .venv/bin/python bench/bench_inference.py [--quick] [--json runs/bench/infe
 Times `ScenePredictor.predict` (what the predictor node runs between receiving a scene and
 publishing) on scenes of one simulated episode during the merge: V main-road followers predicted
 jointly behind the lead, and the on-ramp car reacting through the world's driver; the 30 scenes
-before the timed ones fill the histories. Each model runs the path the node uses (compiled where the
-model exports its step, except a baseline above joint.DENSE_COMPILED_MAX_ROWS rows) and, as the
-baseline in the same run, its `act` in torch at every step (`fused: false`). Rows: 6 vehicles × K =
-1 … 1000 samples, and V = 6 … 200 vehicles × 20 samples, 5 s horizon. Targets (issue 11), p50 on one
-core: 6 × 20: NIDM ≤ 1.5 ms, every other model ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms. The FLOPs of a
-prediction, against the measured matmul peak: the torch operations it runs (FlopCounterMode, and
-every LSTM layer's 8·hidden·(inputs + hidden) per row and time step, which that does not count), and
-the compiled step network's products per row-step it ran (NIDM skips it where the merger is masked).
-The LSTM re-encodes its 30-step window at every step, as the authors' lstm_vehicle.py does: about 26
-GFLOP per 6 × 20 prediction, so no implementation reaches 5 ms on a core of about 100 GFLOP/s.
+before the timed ones fill the histories; the on-ramp car's driver is drawn as the node draws it
+(`--merger-driver`, the predictor's default: its posterior given its ramp history). Each model runs
+the path the node uses (compiled where the model exports its step, except a baseline above
+joint.DENSE_COMPILED_MAX_ROWS rows) and, as the baseline in the same run, its `act` in torch at
+every step (`fused: false`). Rows: 6 vehicles × K = 1 … 1000 samples, and V = 6 … 200 vehicles × 20
+samples, 5 s horizon. Targets (issue 11), p50 on one core: 6 × 20: NIDM ≤ 1.5 ms, every other model
+≤ 5 ms; 50 × 20: NIDM ≤ 8 ms. The FLOPs of a prediction, against the measured matmul peak: the torch
+operations it runs (FlopCounterMode, and every LSTM layer's 8·hidden·(inputs + hidden) per row and
+time step, which that does not count), and the compiled step network's products per row-step it ran
+(NIDM skips it where the merger is masked). The LSTM re-encodes its 30-step window at every step, as
+the authors' lstm_vehicle.py does: about 26 GFLOP per 6 × 20 prediction, so no implementation
+reaches 5 ms on a core of about 100 GFLOP/s.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import common
 
 from nidm_ros.evaluation.service_protocol import scene_at
 from nidm_ros.learning.checkpoint import load_checkpoint
-from nidm_ros.prediction.service import PredictorConfig, ScenePredictor
+from nidm_ros.prediction.service import MERGER_DRIVERS, PredictorConfig, ScenePredictor
 from nidm_ros.sim import SimConfig, simulate, with_overrides
 
 MODELS = ('nidm', 'cvae', 'mlp', 'latent_mlp', 'lstm', 'idm_filter')
@@ -92,12 +94,14 @@ def torch_flops(policy, run) -> int:
     return int(counter.get_total_flops()) + recurrent
 
 
-def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, repeats: int) -> dict:
+def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, repeats: int,
+                   merger_driver: str = PredictorConfig.merger_driver) -> dict:
     """p50/p90/p99 of predict() over the timed scenes, and the FLOPs of one prediction (torch and the step network)."""
     from nidm_ros.prediction import joint
     largest = max(len(scene.vehicles) for scene in scenes)  # the cap must hold the scene, and K x H x cap fit a message
     core = ScenePredictor(policy, info.scaler, info.sim_config, HISTORY,
-                          PredictorConfig(samples=samples, horizon_steps=50, fused=compiled, max_vehicles=largest))
+                          PredictorConfig(samples=samples, horizon_steps=50, fused=compiled, max_vehicles=largest,
+                                          merger_driver=merger_driver))
     for scene in scenes[:HISTORY]:
         core.update(scene)
     core.predict()  # the first prediction loads the kernels
@@ -139,6 +143,8 @@ def main() -> None:
     parser.add_argument('--checkpoints', type=Path, default=common.ROOT / 'models')
     parser.add_argument('--repeats', type=int, default=30)
     parser.add_argument('--quick', action='store_true', help='fewer sizes and repeats (a smoke run)')
+    parser.add_argument('--merger-driver', choices=MERGER_DRIVERS, default=PredictorConfig.merger_driver,
+                        help="the on-ramp car's driver (the predictor's merger_driver; default %(default)s)")
     parser.add_argument('--json', help='write the figures to this file')
     args = parser.parse_args()
     from nidm_ros.threads import limit_threads
@@ -149,7 +155,9 @@ def main() -> None:
         [(v, 20) for v in ((20,) if args.quick else (20, 50, 100, 200))]
     repeats = 5 if args.quick else args.repeats
     scenes = {v: scenes_of(v, repeats) for v in sorted({v for v, _ in grid})}
-    figures = {'machine': info_machine, 'targets_ms': {f'{m} {v}x{k}': t for (m, v, k), t in TARGETS_MS.items()},
+    print(f'on-ramp car: merger_driver {args.merger_driver}')
+    figures = {'machine': info_machine, 'merger_driver': args.merger_driver,
+               'targets_ms': {f'{m} {v}x{k}': t for (m, v, k), t in TARGETS_MS.items()},
                'models': {}}
     for model in args.models:
         path = args.checkpoints / f'{model}.pt'
@@ -163,7 +171,7 @@ def main() -> None:
             for compiled in (True, False):
                 if affordable(model, vehicles, samples, compiled):
                     row['compiled' if compiled else 'act'] = time_predictor(policy, info, scenes[vehicles], samples,
-                                                                            compiled, repeats)
+                                                                            compiled, repeats, args.merger_driver)
             rows[f'{vehicles}x{samples}'] = row
             print_row(model, vehicles, samples, row, info_machine)
         figures['models'][model] = {'network_flops_per_row_step': network_flops(policy), 'rows': rows}

@@ -25,7 +25,9 @@ UNITS = {'desired_speed': 'm/s', 'time_headway': 's', 'min_gap': 'm', 'max_accel
 HEADLINE = 'closed_loop/default'
 SERVICE = 'service/default'
 MERGER_TEXT = {'mid_range': 'a mid-range driver in every sample',
-               'prior': "a driver drawn from the world's prior in each sample"}
+               'prior': "a driver drawn from the world's prior in each sample",
+               'posterior': "a driver drawn in each sample from the world's posterior given the merger's own 3 s "
+                            "on the ramp (the Bayesian filter's)"}
 """The service's assumed merger driver (EvaluationConfig.service_merger), in words."""
 ORDER = ('mlp', 'lstm', 'latent_mlp', 'cvae', 'nidm', 'idm_filter', 'simulator')
 

@@ -12,8 +12,11 @@ Who is predicted how:
   constant speed;
 - an on-ramp or merging vehicle: its MergePlan when the planner sent one for it (its speed
   profile is followed, and a plan whose lateral position rises starts the merge), otherwise the
-  simulator's IDM/MOBIL driver, reacting to the predicted cars, its parameters drawn from the world's
-  prior per sample (`merger_driver`), so that the samples span the merge times.
+  simulator's IDM/MOBIL driver, reacting to the predicted cars, its parameters drawn per sample
+  (`merger_driver`) from the world's posterior given its own history on the ramp (the Bayesian
+  filter's, nidm_ros.learning.idm_filter) or from the world's prior, so that the samples span the
+  merge times; its MOBIL judges a model-driven follower with that sample's θ_IDM from the model
+  where the model has one (`model_parameters_in_world`).
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from nidm_ros.sim.world import find_neighbours, KEEP_LANE, MERGING, NO_VEHICLE, 
 
 METHOD_MODEL, METHOD_PLAN, METHOD_CONSTANT_SPEED, METHOD_SIMULATOR = 0, 1, 2, 4
 """How a vehicle was predicted (the VehiclePrediction.METHOD_* values)."""
-MERGER_DRIVERS = ('mid_range', 'prior')
+MERGER_DRIVERS = ('mid_range', 'prior', 'posterior')
 """How the predictor drives an on-ramp vehicle that no plan drives."""
 TIME_JUMP_FACTOR = 1.5
 """A scene more than this many step durations after the previous one starts a new history."""
@@ -86,10 +89,11 @@ class PredictorConfig(Validated):
     """Vehicles beyond this many in one scene are rejected (nearest to the ramp's end kept): 1 to 256."""
     seed: int = 0
     """Seed of the latent samples, >= 0 (each prediction reseeds with seed + the scene's step count)."""
-    merger_driver: str = 'prior'
-    """The driver of an on-ramp or merging vehicle without a plan: 'prior' (each sample draws the driver
-    from the world's prior, so the samples span the merge times a planner must expect) or 'mid_range'
-    (ψ = 0.5 parameters in every sample)."""
+    merger_driver: str = 'posterior'
+    """The driver of an on-ramp or merging vehicle without a plan: 'posterior' (each sample draws the driver
+    from the world's posterior given the vehicle's history, the Bayesian filter's: its accelerations on the
+    ramp inform its parameters), 'prior' (from the world's prior, so the samples span the merge times a
+    planner must expect) or 'mid_range' (ψ = 0.5 parameters in every sample)."""
     model_parameters_in_world: bool = True
     """An on-ramp car's MOBIL judges how a model-driven follower would brake for it with that sample's
     θ_IDM from the model (NIDM), instead of mid-range parameters; models without θ_IDM always use mid-range."""
@@ -196,6 +200,7 @@ class ScenePredictor:
         self._last_valid: list[VehicleObservation] = []
         self._last_world: tuple[TrafficState, Drivers, Any] | None = None
         """The last accepted scene as a simulator world and its neighbours (read-only)."""
+        self._merger_filter = None
 
     @classmethod
     def from_checkpoint(cls, path: str, config: PredictorConfig = PredictorConfig()) -> 'ScenePredictor':
@@ -291,10 +296,10 @@ class ScenePredictor:
         if scene is None:
             raise RuntimeError('predict before any scene')
         vehicles = self._last_valid
+        none = np.zeros((0, self.history_steps, len(TRACK_CHANNELS)))
         if not vehicles:
             return PreparedScene(scene, [], None, None, None, np.zeros((1, 0), bool), np.zeros(0, bool), -1,
-                                 np.zeros((0, self.history_steps, len(TRACK_CHANNELS))), np.zeros((1, 0)),
-                                 no_scripts(self.config.horizon_steps, 0))
+                                 none, none, np.zeros((1, 0)), no_scripts(self.config.horizon_steps, 0))
         assert self._last_world is not None  # set with every scene that has accepted vehicles
         state, drivers, neighbours = self._last_world
         has_leader = neighbours.leader[0] != NO_VEHICLE
@@ -309,8 +314,12 @@ class ScenePredictor:
                 driven[0, planned] = False  # a plan always wins over the model
 
         horizon = self.config.horizon_steps
-        histories = np.stack([self._history[vehicles[i].id].rows for i in np.nonzero(driven[0])[0]]) \
-            if driven.any() else np.zeros((0, self.history_steps, len(TRACK_CHANNELS)))
+
+        def histories_of(mask: NDArray[np.bool_]) -> NDArray[np.float64]:  # (n, H, C)
+            return np.stack([self._history[vehicles[i].id].rows for i in np.nonzero(mask)[0]]) if mask.any() else none
+
+        histories = histories_of(driven[0])
+        merger_histories = histories_of(drivers.starts_on_ramp[0] & drivers.exists[0] & ~driven[0])
         scripts = no_scripts(horizon, len(vehicles))  # (1, H, V) each
         scripts.accel[0, :, lead] = 0.0  # the frontmost main-road car keeps its speed
         plan_speed = self._plan_speeds(plan, scene, horizon) if plan is not None and planned >= 0 else None
@@ -319,7 +328,7 @@ class ScenePredictor:
             if plan.lateral.size and float(np.max(plan.lateral)) > vehicles[planned].lateral + 0.1:
                 scripts.merge[0, 0, planned] = 1  # a plan whose lateral position rises starts the merge at once
         return PreparedScene(scene, vehicles, state, drivers, neighbours, driven, lead, planned, histories,
-                             np.array([[v.accel for v in vehicles]]), scripts)
+                             merger_histories, np.array([[v.accel for v in vehicles]]), scripts)
 
     def plan_problem(self, plan: MergePlan) -> str:
         """Return '' if a plan (passing check_plan) can condition the last scene, else why not (scene.plan_problem)."""
@@ -360,6 +369,18 @@ class ScenePredictor:
         :return: the seconds it took.
         """
         return warm_up(self.sim_config)
+
+    def merger_filter(self):
+        """
+        Return the Bayesian filter that draws on-ramp drivers from their posterior (`merger_driver: 'posterior'`).
+
+        The filter knows the world the predictor's model was trained in, and it warm-starts, since the predictor
+        predicts every step.
+        """
+        if self._merger_filter is None:
+            from nidm_ros.learning.idm_filter import IDMFilter, IDMFilterConfig
+            self._merger_filter = IDMFilter(IDMFilterConfig.of_world(self.sim_config))
+        return self._merger_filter
 
     def short_histories(self) -> list[int]:
         """Ids of the last scene's vehicles whose history is shorter than the model's."""
@@ -412,6 +433,9 @@ class PreparedScene:
     """Index of the vehicle a merge plan drives, or −1."""
     histories: NDArray[np.float64]
     """(B, H, C) the raw channel histories of the driven vehicles."""
+    merger_histories: NDArray[np.float64]
+    """(R, H, C) the raw channel histories of the vehicles that started on the ramp and the world drives, in
+    index order (`_posterior_mergers`)."""
     prev_accel: NDArray[np.float64]
     """(1, V) every vehicle's last acceleration [m/s²]."""
     scripts: Scripts
@@ -466,6 +490,9 @@ def predict_prepared(predictors: list[ScenePredictor], prepared: list[PreparedSc
         world_parameters = None
         if first.config.merger_driver == 'prior':
             world_parameters = _sampled_mergers(drivers, k, first.sim_config, generator)
+        elif first.config.merger_driver == 'posterior':
+            world_parameters = _posterior_mergers(drivers, driven, [p.merger_histories for p in parts], k,
+                                                  first.merger_filter(), generator)
         joint = joint_rollout(first.policy, first.scaler, state, drivers, prev, driven, history, k, horizon,
                               first.sim_config, scripts, generator=generator, safety=False,
                               compiled=first.config.fused, history_channels=histories,
@@ -493,6 +520,36 @@ def _sampled_mergers(drivers: Drivers, samples: int, sim_config: SimConfig,
     psi = rng.uniform(config.aggressiveness_low, config.aggressiveness_high, int(ramp.sum()))
     drawn = sample_driver_parameters(rng, psi, config)
     params[ramp] = np.stack([drawn[name] for name in DRIVER_PARAMETERS], axis=-1)
+    return params
+
+
+def _posterior_mergers(drivers: Drivers, driven: NDArray[np.bool_], histories: list[NDArray[np.float64]],
+                       samples: int, merger_filter, generator: torch.Generator | None) -> NDArray[np.float64]:
+    """
+    Return (E·K, V, 8) the world's drivers of each sampled world, the on-ramp ones drawn from their posteriors.
+
+    Every vehicle that started on the ramp is drawn from its posterior given its history; the model drives
+    the merged ones that have a leader, so their parameters stay.
+
+    :param driven: (E, V) the vehicles the model drives.
+    :param histories: per episode, (R_e, H, C) the raw histories of the others that started on the ramp, in
+        index order (`PreparedScene.merger_histories`).
+    :param merger_filter: the Bayesian filter (IDMFilter) of the world the predictor predicts.
+    """
+    from nidm_ros.learning.idm_filter.policy import seed_of
+    from nidm_ros.learning.scene import observable
+
+    params = np.repeat(drivers.parameter_matrix, samples, axis=0)  # (E·K, V, 8) sample-major
+    ramp = drivers.starts_on_ramp & drivers.exists & ~driven  # (E, V)
+    if not ramp.any():
+        return params
+    channels = observable(torch.as_tensor(np.concatenate(histories))).double().numpy()  # (R, H, C)
+    drawn = merger_filter.posterior(channels, np.random.default_rng(seed_of(generator)), samples).sample_parameters
+    r = 0
+    for e, vehicles in enumerate(ramp):  # (R, K, 8) in episode, then vehicle order
+        for v in np.nonzero(vehicles)[0]:
+            params[e * samples:(e + 1) * samples, v] = drawn[r]
+            r += 1
     return params
 
 

@@ -19,7 +19,7 @@ from nidm_ros.sim import SimConfig, simulate
 from nidm_ros.sim.config import DRIVER_PARAMETERS, IDM_PARAMETERS, with_overrides
 from nidm_ros.sim.drivers import sample_driver_parameters
 from nidm_ros.sim.kernel import Road
-from nidm_ros.sim.world import Command, find_neighbours, step
+from nidm_ros.sim.world import Command, find_neighbours, NO_VEHICLE, step, TrafficState
 from tests.sim.helpers import make_world
 
 CONFIG = SimConfig()
@@ -276,3 +276,60 @@ def test_the_shipped_checkpoint_round_trips(tmp_path):
     first, second = (p.begin(torch.zeros(1, 30, 13), 4, generator=torch.Generator().manual_seed(0),
                              channels=channels) for p in (policy, again))
     assert again.config == policy.config and np.array_equal(first.parameters, second.parameters)
+
+
+def ramp_car_histories(episodes: int = 30, ends=(40, 70, 99)):
+    """
+    (B, 30, C) channels of every car that starts on the ramp, as the predictor records them, at a few times.
+
+    :return: the histories and their drivers' true parameters (B, 8).
+    """
+    log = simulate(CONFIG, 2021, range(episodes), steps=max(ends) + 1)
+    histories, truth = [], []
+    channels = []
+    for t in range(max(ends) + 1):
+        state = TrafficState(position=log.position[:, t], speed=log.speed[:, t], lateral=log.lateral[:, t],
+                             lane=log.lane[:, t], merge_state=log.merge_state[:, t],
+                             attended=np.full(log.position[:, t].shape, NO_VEHICLE))
+        prev = log.accel[:, t - 1] if t else np.zeros(log.position[:, t].shape)
+        channels.append(state_channels(state, log.drivers, find_neighbours(state, log.drivers, CONFIG), prev))
+    channels = np.stack(channels, axis=1)  # (E, T, V, C)
+    ramp = log.drivers.starts_on_ramp & log.drivers.exists
+    for e, v in zip(*np.nonzero(ramp)):
+        for end in ends:
+            histories.append(channels[e, end - 29:end + 1, v])
+            truth.append([getattr(log.drivers, n)[e, v] for n in DRIVER_PARAMETERS])
+    history = observable(torch.as_tensor(np.array(histories))).double().numpy()
+    return history, np.array(truth)
+
+
+def test_on_the_ramp_the_true_parameters_reproduce_every_acceleration_before_the_merge():
+    from nidm_ros.learning.idm_filter.observations import _KIND, ON_RAMP
+
+    channels, truth = ramp_car_histories()
+    log_lik, _, obs = true_likelihood(channels, truth)
+    on_ramp = (obs.rows[..., _KIND] == ON_RAMP).sum(axis=1)
+    assert on_ramp.sum() > 1000 and (on_ramp > 20).sum() > 30  # most of these rows are the ramp's
+    assert np.sqrt(-2.0 * log_lik).max() < 1e-3  # the world's ramp driver, exactly (σ = 1)
+    # and they inform the parameters: a faster desired speed or a stronger acceleration does not fit
+    for name, change in (('desired_speed', 3.0), ('max_accel', 0.5)):
+        other = truth.copy()
+        other[:, DRIVER_PARAMETERS.index(name)] += change
+        worse, _, _ = true_likelihood(channels, other)
+        assert np.mean(worse[on_ramp > 20] < log_lik[on_ramp > 20] - 1e-4) > 0.8, name
+
+
+def test_the_filter_learns_an_on_ramp_driver_from_its_accelerations_on_the_ramp():
+    channels, truth = ramp_car_histories(episodes=12, ends=(60,))
+    policy = IDMFilter(IDMFilterConfig.of_world(CONFIG, warm_start=False))
+    posterior = policy.posterior(channels, np.random.default_rng(0), 20)
+    rng = np.random.default_rng(1)
+    prior = sample_driver_parameters(rng, rng.uniform(0, 1, 4000), CONFIG.drivers)
+    for name in ('desired_speed', 'max_accel'):
+        j = DRIVER_PARAMETERS.index(name)
+        error = np.abs(posterior.sample_parameters[:, :, j].mean(axis=1) - truth[:, j]).mean()
+        assert error < 0.5 * np.abs(prior[name].mean() - truth[:, j]).mean(), name
+    # ψ links the parameters: those the ramp never shows (MOBIL's) move towards the truth as well
+    j = DRIVER_PARAMETERS.index('accel_threshold')
+    error = np.abs(posterior.sample_parameters[:, :, j].mean(axis=1) - truth[:, j]).mean()
+    assert error < np.abs(prior['accel_threshold'].mean() - truth[:, j]).mean()

@@ -229,6 +229,31 @@ def test_the_bayesian_filter_predicts_through_the_predictor():
     assert not warm[0].any() and np.mean(np.concatenate(warm[1:])) > 0.75
 
 
+def test_an_on_ramp_car_is_driven_by_its_posterior_given_its_accelerations_on_the_ramp(scaler):
+    # 'posterior' (the default) draws the ramp car's driver per sample from the Bayesian filter's posterior
+    # given its 3 s on the ramp; 'prior' from the world's prior: its future narrows, and towards the truth
+    from nidm_ros.evaluation.service_protocol import scene_at
+    from nidm_ros.sim import simulate
+
+    assert PredictorConfig().merger_driver == 'posterior'
+    log = simulate(SimConfig(), 3, range(12), steps=100)
+    spread, error = {}, {}
+    for driver in ('posterior', 'prior'):
+        spread[driver], error[driver] = [], []
+        for e in range(12):
+            core = ScenePredictor(FollowLeader(), scaler, SimConfig(), 30,
+                                  PredictorConfig(samples=20, horizon_steps=50, merger_driver=driver))
+            for t in range(41):
+                core.update(scene_at(log, e, t))
+            for f in core.predict().vehicles:
+                if f.method == METHOD_SIMULATOR and log.merge_state[e, 40, f.vehicle_id] == 0:  # still on the ramp
+                    spread[driver].append(f.position[:, -1].std())
+                    error[driver].append(np.sqrt(np.mean((f.position[:, -1] - log.position[e, 90, f.vehicle_id]) ** 2)))
+    assert len(spread['prior']) >= 5
+    assert np.mean(spread['posterior']) < 0.5 * np.mean(spread['prior'])
+    assert np.mean(error['posterior']) < 0.5 * np.mean(error['prior'])
+
+
 def test_largest_magnitudes_groups_vehicles_of_any_shape_and_keeps_nan():
     from nidm_ros.prediction.service import largest_magnitudes, VehicleForecast
 

@@ -17,7 +17,10 @@ deviation σ (`accel_noise`). The world's are computed for every particle by cal
 scalar functions (`idm_scalar`, `yields_scalar`, `applied_acceleration`), the yield flag carried
 from step to step as the world carries it (a driver that yielded to a merger keeps yielding to
 it). Whether the driver was already yielding before the first row is unknown: both cases are
-followed, each with prior probability 1/2, until they agree. Parameters the history cannot
+followed, each with prior probability 1/2, until they agree. A history on the ramp (the car has
+not started to move over) is scored by the world's ramp driver instead: IDM towards its
+ramp-lane leader and the ramp's end, the lower demand; so the predictor can draw an on-ramp car's
+driver from its posterior (`PredictorConfig.merger_driver`). Parameters the history cannot
 inform (a_th always: MOBIL decides for ramp vehicles only; politeness and b_safe where no merger
 was merging) are integrated out and drawn from their prior given ψ at the end.
 

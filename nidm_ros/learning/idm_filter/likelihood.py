@@ -26,11 +26,13 @@ from nidm_ros.learning.idm_filter.observations import (
     _M_X,
     _M_Y,
     _POSSIBLE,
+    _RAMP_GAP,
     _SAME_M,
     _V,
     _X,
     N_PARAMETERS,
     OFF_MAIN_ROAD,
+    ON_RAMP,
     SKIP,
 )
 from nidm_ros.sim.attention import yields_scalar
@@ -112,13 +114,13 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
     """
     Return the log-likelihood of P parameter sets given one driver's history.
 
-    The log-likelihood of P parameter sets given one driver's history, up to a constant:
-    Σ_t −½((a_t − â_t(θ))/σ)² over the observed rows, â_t the world's applied acceleration of a
-    main-road driver with parameters θ: its IDM demand towards its leader (free road without one)
-    or, when C-IDM says it yields, towards its merger (`sim.kernel.drive`), within the braking limit
-    and the stop rule. The yield flag is carried from row to row as the world carries it (only to
-    the same merger); before the first row it is unknown, so two branches (not yielding, already
-    yielding) are mixed ½/½ until their flags agree.
+    The log-likelihood of P parameter sets given one driver's history, up to a constant: Σ_t −½((a_t −
+    â_t(θ))/σ)² over the observed rows, â_t the world's applied acceleration of a main-road driver
+    with parameters θ: its IDM demand towards its leader (free road without one) or, when C-IDM says
+    it yields, towards its merger (`sim.kernel.drive`), within the braking limit and the stop rule;
+    on the ramp, the ramp driver's (`_on_ramp`). The yield flag is carried from row to row as the
+    world carries it (only to the same merger); before the first row it is unknown, so two branches
+    (not yielding, already yielding) are mixed ½/½ until their flags agree.
 
     :param rows: (H − 1, len(OBSERVATION_COLUMNS)) one driver's `observations`.
     :param two_branches: whether the first row needs the second branch (`Observations.two_branches`).
@@ -142,6 +144,10 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
             continue
         if kind == OFF_MAIN_ROAD:  # a ramp-lane vehicle does not yield: the branches agree
             _off_main_road(out, lb, split, flag_a)
+            continue
+        if kind == ON_RAMP:
+            _off_main_road(out, lb, split, flag_a)
+            work += _on_ramp(rows[t], params, inv_sigma, road, threshold, out, alive)
             continue
         v, gap, rate, accel = rows[t, _V], rows[t, _L_GAP], rows[t, _L_RATE], rows[t, _ACCEL]
         possible, same = rows[t, _POSSIBLE] > 0.5, rows[t, _SAME_M] > 0.5
@@ -183,6 +189,35 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
             elif out[i] < threshold[i]:
                 alive[i] = False
     _last_row(out, lb, split, alive, flag_a, flag_b, yielding)
+    return work
+
+
+@numba.njit(cache=True, error_model='numpy')
+def _on_ramp(row: NDArray, params: NDArray, inv_sigma: float, road: Road, threshold: NDArray, out: NDArray,
+             alive: NDArray) -> int:
+    """
+    Score a row on the ramp: the world's ramp driver (`sim.kernel.drive`).
+
+    Its demand is the lower of IDM towards its ramp-lane leader (free road without one) and towards
+    the ramp's end, within the braking limit.
+
+    :return: the row evaluations spent.
+    """
+    v, accel = row[_V], row[_ACCEL]
+    work = 0
+    for i in range(params.shape[0]):
+        if not alive[i]:
+            continue
+        work += 1
+        p = params[i]
+        to_leader = idm_scalar(v, row[_L_GAP], row[_L_RATE], p[DESIRED_SPEED], p[TIME_HEADWAY], p[MIN_GAP],
+                               p[MAX_ACCEL], p[MAX_DECEL])
+        to_end = idm_scalar(v, row[_RAMP_GAP], v, p[DESIRED_SPEED], p[TIME_HEADWAY], p[MIN_GAP], p[MAX_ACCEL],
+                            p[MAX_DECEL])
+        residual = (applied_acceleration(min(to_leader, to_end), v, road) - accel) * inv_sigma
+        out[i] -= 0.5 * residual * residual
+        if out[i] < threshold[i]:
+            alive[i] = False
     return work
 
 

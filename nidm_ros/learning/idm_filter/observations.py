@@ -33,16 +33,21 @@ N_PARAMETERS = len(DRIVER_PARAMETERS)
 OBSERVATION_COLUMNS = ('kind', 'accel', 'ego_position', 'ego_speed', 'leader_gap', 'leader_approach_rate',
                        'leader_position', 'has_merger', 'merger_gap', 'merger_approach_rate', 'merger_position',
                        'merger_speed', 'merger_lateral', 'merger_merging', 'same_merger', 'has_leader',
-                       'yield_possible')
+                       'yield_possible', 'ramp_end_gap')
 """Columns of the observation array (B, H − 1, ·): one row per history row that has a successor.
 `yield_possible`: C-IDM could let the driver yield to its merger at this row, whatever its parameters
 (the world's rule for a driver that already yields says so: the merger has decided, is ahead, not
-beyond the leader and in the merge section); elsewhere no driver yields."""
+beyond the leader and in the merge section); elsewhere no driver yields. `ramp_end_gap`: the bumper gap
+to the ramp's end, a standing obstacle for a car on the ramp [m]."""
 (_KIND, _ACCEL, _X, _V, _L_GAP, _L_RATE, _L_X, _HAS_M, _M_GAP, _M_RATE, _M_X, _M_V, _M_Y, _M_MERGING, _SAME_M,
- _HAS_L, _POSSIBLE) = range(len(OBSERVATION_COLUMNS))
-SKIP, OFF_MAIN_ROAD, OBSERVED = 0, 1, 2
-"""Row kinds: a repeated row (a short history padded by the predictor), a row with the ego not in
-the main lane (its driver logic is the ramp's: no observation, no yield), an observed main-lane step."""
+ _HAS_L, _POSSIBLE, _RAMP_GAP) = range(len(OBSERVATION_COLUMNS))
+SKIP, OFF_MAIN_ROAD, OBSERVED, ON_RAMP = 0, 1, 2, 3
+"""Row kinds: a repeated row (a short history padded by the predictor); a row with the ego moving over
+from the ramp (its demand also keeps behind a main-lane leader the history does not hold: no
+observation, no yield); an observed main-lane step; an observed step on the ramp, not yet moving over
+(the world's ramp driver: IDM towards its ramp-lane leader and the ramp's end, whichever is lower)."""
+RAMP_CENTER_TOLERANCE = 1e-6
+"""A car whose lateral position is within this of the ramp's centre line has not started to move over [m]."""
 
 
 class Observations(NamedTuple):
@@ -55,7 +60,7 @@ class Observations(NamedTuple):
     same_merger_now: NDArray[np.bool_]
     """(B,) whether the last row's merger is the one of the row before (a yield carries into the rollout)."""
     observed: NDArray[np.int64]
-    """(B,) the number of observed accelerations."""
+    """(B,) the number of observed accelerations (on the main road and on the ramp)."""
     relevant: NDArray[np.bool_]
     """(B, 8) the parameters the observed accelerations depend on: the IDM's always; politeness and
     b_safe only where a yield was possible at an observed row (elsewhere C-IDM reads neither); a_th never
@@ -84,6 +89,8 @@ def observations(channels: NDArray[np.float64], road: Road, merger_jump: float) 
     real = np.ones((n, h), bool)
     real[:, :-1] = np.any(channels[:, :-1] != channels[:, 1:], axis=-1)
     main = ch('ego_lateral') >= road.lane_boundary
+    ramp_center = 2.0 * road.lane_boundary - road.main_center  # the lanes are equally wide
+    on_ramp = ch('ego_lateral') <= ramp_center + RAMP_CENTER_TOLERANCE
     has_leader, has_merger = ch('leader_exists') > 0.5, ch('merger_exists') > 0.5
     # the merger is the same vehicle as one row before if it is where that one would be now
     same = np.zeros((n, h), bool)
@@ -94,7 +101,9 @@ def observations(channels: NDArray[np.float64], road: Road, merger_jump: float) 
     same[np.arange(n), first] = True  # the unknown yield state before it is followed in two branches
     rows = np.zeros((n, h - 1, len(OBSERVATION_COLUMNS)))
     t = slice(0, h - 1)
-    rows[..., _KIND] = np.where(~real[:, t], SKIP, np.where(main[:, t], OBSERVED, OFF_MAIN_ROAD))
+    rows[..., _KIND] = np.where(~real[:, t], SKIP, np.where(main[:, t], OBSERVED,
+                                                            np.where(on_ramp[:, t], ON_RAMP, OFF_MAIN_ROAD)))
+    rows[..., _RAMP_GAP] = (road.ramp_end - ch('ego_position') - 0.5 * ch('ego_length'))[:, t]
     rows[..., _ACCEL] = ch('ego_prev_accel')[:, 1:]
     rows[..., _X], rows[..., _V] = ch('ego_position')[:, t], ch('ego_speed')[:, t]
     rows[..., _HAS_L] = has_leader[:, t]
@@ -107,7 +116,7 @@ def observations(channels: NDArray[np.float64], road: Road, merger_jump: float) 
     rows[..., _M_Y], rows[..., _M_MERGING] = ch('merger_lateral')[:, t], ch('merger_merging')[:, t] > 0.5
     rows[..., _SAME_M] = same[:, t]
     index = np.arange(n)
-    observed = (rows[..., _KIND] == OBSERVED).sum(axis=1)
+    observed = np.isin(rows[..., _KIND], (OBSERVED, ON_RAMP)).sum(axis=1)
     rows = np.ascontiguousarray(rows)
     _yield_possible(rows, road)
     two = (rows[index, np.minimum(first, h - 2), _POSSIBLE] > 0.5) & main[index, first] & (first < h - 1)
@@ -129,4 +138,5 @@ def _yield_possible(rows: NDArray, road: Road) -> None:
                 3.0, road.ramp_start, road.main_center, road.lane_boundary, road.lateral_speed)
 
 
-__all__ = ['N_PARAMETERS', 'OBSERVATION_COLUMNS', 'OBSERVED', 'OFF_MAIN_ROAD', 'Observations', 'SKIP', 'observations']
+__all__ = ['N_PARAMETERS', 'OBSERVATION_COLUMNS', 'OBSERVED', 'OFF_MAIN_ROAD', 'ON_RAMP', 'Observations', 'SKIP',
+           'observations']

@@ -214,7 +214,10 @@ class IDMFilter(DriverPolicy):
         obs = observations(channels, self._road, c.merger_jump)
         drivers, k, p = obs.rows.shape[0], int(samples), c.particles
         keys = [row.tobytes() for row in channels[:, :-1]] if c.warm_start else []
-        previous = [self._carried.get(key) for key in keys] if c.warm_start else [None] * drivers
+        # a history of one row repeated (a vehicle just seen) is its own successor: never carried
+        padding = np.all(channels[:, :-1] == channels[:, 1:], axis=(1, 2))
+        previous = [None if blank else self._carried.get(key) for key, blank in zip(keys, padding)] \
+            if c.warm_start else [None] * drivers
         warm = np.array([entry is not None for entry in previous], bool)
         u = np.zeros((drivers, p, N_LATENT))
         parameters, log_lik = np.zeros((drivers, p, N_PARAMETERS)), np.zeros((drivers, p))
@@ -245,8 +248,8 @@ class IDMFilter(DriverPolicy):
                                      diagnostics), cold):
                 target[index] = part
         if c.warm_start:
-            for d, row in enumerate(channels[:, 1:]):
-                self._carry(row.tobytes(), (u[d].copy(), parameters[d].copy(), log_lik[d].copy()))
+            for d in np.nonzero(~padding)[0]:
+                self._carry(channels[d, 1:].tobytes(), (u[d].copy(), parameters[d].copy(), log_lik[d].copy()))
         # a yield carries into the rollout only to the same merger
         flags &= obs.same_merger_now[:, None]
         sample_flags &= obs.same_merger_now[:, None]
