@@ -467,9 +467,10 @@ def goals_section(results: dict) -> list[str]:
 
 def timing_section(results: dict) -> list[str]:
     rows = []
-    for group, content in results['groups'].items():
-        for m, entry in content['models'].items():
-            rows.append([group, NAMES[m], f'{entry["wall_s"]:.1f}'])
+    for group in sorted(results['groups']):  # in a fixed order, not the order the jobs ended in
+        content = results['groups'][group]['models']
+        for m in sorted(content, key=lambda name: ORDER.index(name) if name in ORDER else len(ORDER)):
+            rows.append([group, NAMES[m], f'{content[m]["wall_s"]:.1f}'])
     return ['## Timing', '', "Wall time of each model's jobs summed over the seeds (one thread each):", '',
             *table(['protocol/scenario', 'model', 'seconds'], rows), '']
 

@@ -68,3 +68,14 @@ def test_the_report_is_written_from_the_results_alone(results, tmp_path):
     assert {'rwse_position', 'calibration_closed_loop', 'calibration_service'} <= {p.stem for p in written}
     goals = report.goals(results)
     assert goals and all(isinstance(met, bool) for _, _, met in goals)
+
+
+def test_the_timing_table_has_a_fixed_order_whatever_order_the_jobs_ended_in():
+    def results(groups):
+        return {'groups': {g: {'models': {m: {'wall_s': 1.0} for m in models}} for g, models in groups}}
+
+    ended = results([('service/default', ['nidm', 'mlp']), ('closed_loop/dense', ['idm_filter', 'cvae', 'simulator'])])
+    other = results([('closed_loop/dense', ['simulator', 'cvae', 'idm_filter']), ('service/default', ['mlp', 'nidm'])])
+    assert report.timing_section(ended) == report.timing_section(other)
+    rows = [line.split(' | ')[:2] for line in report.timing_section(ended) if line.startswith('| closed_loop')]
+    assert [model for _, model in rows] == [report.NAMES[m] for m in ('cvae', 'idm_filter', 'simulator')]
