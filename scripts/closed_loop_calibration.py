@@ -28,10 +28,11 @@ import sys
 
 import numpy as np
 
+from nidm_ros.configuration import ConfigError
 from nidm_ros.evaluation.calibration import calibrated_outside_share, horizon_indices
 from nidm_ros.evaluation.closed_loop import ProtocolConfig, run_closed_loop
-from nidm_ros.evaluation.evaluate import DEFAULT_SEEDS
-from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
+from nidm_ros.evaluation.evaluate import load_for_validation
+from nidm_ros.learning.checkpoint import CheckpointError
 from nidm_ros.threads import limit_threads
 
 TIMES_S = (1, 3, 5)
@@ -50,13 +51,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('checkpoint')
     parser.add_argument('--seeds', type=int, nargs='+', default=[5, 101])
     args = parser.parse_args(argv)
-    if set(args.seeds) & set(DEFAULT_SEEDS):
-        print(f'error: seeds {sorted(set(args.seeds) & set(DEFAULT_SEEDS))} are evaluation seeds; '
-              'diagnose on validation seeds only', file=sys.stderr)
-        return 2
     try:
-        policy, info = load_checkpoint(args.checkpoint)
-    except CheckpointError as error:
+        policy, info = load_for_validation(args.checkpoint, args.seeds)
+    except (CheckpointError, ConfigError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
     limit_threads(1)
@@ -96,9 +93,9 @@ def yield_onsets(runs: list, yielded: np.ndarray, last: int, dt: float) -> str:
     early, late = (true_onset < first)[some], (true_onset > final)[some]
     spread, distance = (final - first)[some], np.abs(true_onset - middle)[some]
     return (f'drivers who yielded within {(last + 1) * dt:g} s: {100 * yields.mean():.0f} % of their samples yield '
-            f'too (w_m > 0.5); the true onset lies outside the range of the samples\' onsets for '
+            f"too (w_m > 0.5); the true onset lies outside the range of the samples' onsets for "
             f'{100 * (early | late).mean():.0f} % of them (before every sample {100 * early.mean():.0f} %, after '
-            f'every sample {100 * late.mean():.0f} %); the samples\' onsets span {np.median(spread) * dt:.1f} s '
+            f"every sample {100 * late.mean():.0f} %); the samples' onsets span {np.median(spread) * dt:.1f} s "
             f'(median), the true onset lies {np.median(distance) * dt:.1f} s from their median (median)')
 
 

@@ -27,9 +27,10 @@ import sys
 import numpy as np
 import torch
 
-from nidm_ros.evaluation.evaluate import DEFAULT_SEEDS
+from nidm_ros.configuration import ConfigError
+from nidm_ros.evaluation.evaluate import load_for_validation
 from nidm_ros.evaluation.service_protocol import _apply_oracles, scene_at, ServiceProtocolConfig
-from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
+from nidm_ros.learning.checkpoint import CheckpointError
 from nidm_ros.prediction.service import METHOD_SIMULATOR, predict_prepared, PredictorConfig, ScenePredictor
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.sim.world import KEEP_LANE
@@ -100,16 +101,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--mergers', nargs='+', choices=MERGERS, default=list(MERGERS))
     parser.add_argument('--followers', nargs='+', choices=FOLLOWERS, default=list(FOLLOWERS))
     args = parser.parse_args(argv)
-    if set(args.seeds) & set(DEFAULT_SEEDS):
-        print(f'error: seeds {sorted(set(args.seeds) & set(DEFAULT_SEEDS))} are evaluation seeds; '
-              'diagnose on validation seeds only', file=sys.stderr)
-        return 2
+    limit_threads(1)  # one thread, as the predictor node runs
     try:
-        policy, info = load_checkpoint(args.checkpoint)
-    except CheckpointError as error:
+        policy, info = load_for_validation(args.checkpoint, args.seeds)
+    except (CheckpointError, ConfigError) as error:
         print(f'error: {error}', file=sys.stderr)
         return 2
-    limit_threads(1)
     print(f'{info.model_name}: predicted merge starts against the true ones, seeds {args.seeds}')
     print(f'{"merger":>10} {"followers":>10} {"predictions":>11} {"|median - true| [steps]":>24} {"true outside":>13}')
     for merger in args.mergers:

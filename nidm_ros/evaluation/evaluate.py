@@ -83,7 +83,7 @@ class EvaluationConfig(Validated):
     service_stride: int = 10
     """Steps between the service's predictions (it predicts from 3 s to 15 s)."""
     service_merger: str = PredictorConfig.merger_driver
-    """The service's assumed on-ramp driver (the predictor's merger_driver): 'mid_range' or 'prior'."""
+    """The service's on-ramp driver (the predictor's merger_driver): 'posterior', 'prior' or 'mid_range'."""
     prior_temperature: float = 0.0
     """τ for the latent models (NIDM, CVAE): their prior's test-time spread factor; 0 keeps each
     checkpoint's own (for a validation sweep: never choose it on the evaluation seeds)."""
@@ -317,6 +317,22 @@ LATENT_WINDOWS = 5000
 """Validation windows whose prior latent means make the latent-space figure and the probe."""
 
 
+def load_for_validation(checkpoint: str, seeds: list[int]):
+    """
+    Load a checkpoint for a diagnosis on validation seeds (the scripts/ diagnostics).
+
+    :raise ConfigError: if a seed is an evaluation seed or the training seed (choose on validation only).
+    :raise CheckpointError: if the checkpoint cannot be loaded.
+    :return: the policy and its CheckpointInfo.
+    """
+    from nidm_ros.learning.checkpoint import load_checkpoint
+
+    reserved = sorted(set(seeds) & (set(DEFAULT_SEEDS) | {TRAINING_SEED}))
+    if reserved:
+        raise ConfigError(f'seeds {reserved} are evaluation or training seeds; diagnose on validation seeds only')
+    return load_checkpoint(checkpoint)
+
+
 def latent_probe(policy: Any, dataset: Any, count: int = LATENT_WINDOWS, seed: int = 0):
     """Prior latent means of validation windows and their drivers' ψ, or None for a model without a latent."""
     import torch
@@ -384,5 +400,5 @@ def write_results(results: dict[str, Any], config: EvaluationConfig, out: Path, 
 
 
 __all__ = ['ANCHOR', 'DEFAULT_SEEDS', 'EvaluationConfig', 'Job', 'MODEL_ORDER', 'PROTOCOLS', 'Task', 'evaluate',
-           'latent_probe', 'load_model', 'plan_jobs', 'pool_results', 'run_job', 'run_jobs', 'run_tasks', 'world_of',
-           'write_results']
+           'latent_probe', 'load_for_validation', 'load_model', 'plan_jobs', 'pool_results', 'run_job', 'run_jobs',
+           'run_tasks', 'world_of', 'write_results']
