@@ -6,7 +6,10 @@ kernel that calls one from another file (nidm_ros.prediction.kernel calls nidm_r
 has the callee compiled into it, so after an edit of the callee's file alone the caller's cache
 still runs the old callee. `purge_stale` drops every cached kernel of the package whenever any
 kernel source changed. The test suite and the benchmarks call it, as they run from the source
-tree; an install (scripts/setup.sh) writes every file anew, which invalidates its caches anyway.
+tree, and so does scripts/setup.sh for the installed copy before it compiles the kernels: a
+reinstall writes the sources anew but leaves the cache files in __pycache__, and an unchanged
+caller's file keeps its cache valid in numba's eyes (this ran the filter's sampler with an old
+likelihood in session 13).
 """
 
 from __future__ import annotations

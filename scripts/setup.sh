@@ -57,6 +57,10 @@ rm -rf "$root/build" "$root"/*.egg-info
 # compile the world's and the rollout's kernels once into the installed package's numba cache, so that
 # the first predictor does not spend ~15 s on it (cd /: the installed copy, not the checkout)
 step "compiling the world and prediction kernels (first time: about a minute)"
-(cd / && "$venv/bin/python" -c 'from nidm_ros.prediction.joint import warm_up; warm_up()') \
+# A reinstall leaves the cache files beside the new sources, and numba checks only each kernel's own
+# file: a caller whose file did not change would keep the old callee compiled into it
+# (nidm_ros/kernel_cache.py). Drop them whenever any kernel source changed, then compile.
+(cd / && "$venv/bin/python" -c 'from nidm_ros.kernel_cache import purge_stale; purge_stale()
+from nidm_ros.prediction.joint import warm_up; warm_up()') \
   >>"$log" 2>&1 || fail "prediction kernel compile"
 step "ready: $venv"
