@@ -193,13 +193,17 @@ def test_runs_are_reproducible_given_the_generator(simulated):
     assert not np.array_equal(parameters(7), parameters(8))
 
 
-def test_a_warm_start_samples_the_same_posterior_as_a_cold_start():
-    full = hand_made_history(31)
-    config = IDMFilterConfig.of_world(CONFIG, **{**SHARP, 'warm_start': True})
+@pytest.mark.parametrize(('skipped', 'noise'), [(0, 0.01), (3, 0.1)])
+def test_a_warm_start_samples_the_same_posterior_as_a_cold_start(skipped, noise):
+    # skipped: scenes the predictor node did not predict in between (it predicts only the newest); with
+    # the sharp likelihood, 4 new rows of this history move the posterior too far to carry it (a cold start)
+    full = hand_made_history(31 + skipped)
+    config = IDMFilterConfig.of_world(CONFIG, **{**SHARP, 'warm_start': True, 'accel_noise': noise})
     warm = IDMFilter(config)
-    warm.posterior(full[None, :30], np.random.default_rng(0), 10)  # the driver one step earlier
-    carried = warm.posterior(full[None, 1:], np.random.default_rng(1), 10)
-    cold = IDMFilter(replace(config, warm_start=False)).posterior(full[None, 1:], np.random.default_rng(1), 10)
+    warm.posterior(full[None, :30], np.random.default_rng(0), 10)  # the driver 1 + skipped steps earlier
+    carried = warm.posterior(full[None, 1 + skipped:], np.random.default_rng(1), 10)
+    cold_filter = IDMFilter(replace(config, warm_start=False))
+    cold = cold_filter.posterior(full[None, 1 + skipped:], np.random.default_rng(1), 10)
     assert carried.diagnostics[0, DIAGNOSTICS.index('warm')] == 1.0
     assert cold.diagnostics[0, DIAGNOSTICS.index('warm')] == 0.0
     for j, name in enumerate(IDM_PARAMETERS):

@@ -26,8 +26,12 @@ from nidm_ros.sim.config import DRIVER_PARAMETERS, DriverConfig, IDM_PARAMETERS,
 from nidm_ros.sim.drivers import beta_shape_arrays, sample_driver_parameters
 from nidm_ros.sim.kernel import Road
 
-WARM_START_CACHE = 256
-"""Posteriors kept for warm starts (the most recent; a scene has far fewer predicted drivers)."""
+WARM_START_SHIFTS = 5
+"""A history can warm-start from the one 1 … this many rows before it: the predictor node predicts only the
+newest scene, so under load it skips some, and the history it filters next is shifted by more than a row."""
+WARM_START_CACHE = 256 * WARM_START_SHIFTS
+"""Keys kept for warm starts, WARM_START_SHIFTS per posterior (the most recent; a scene has far fewer
+predicted drivers)."""
 
 
 def _default_ranges() -> tuple[tuple[float, float], ...]:
@@ -201,9 +205,10 @@ class IDMFilter(DriverPolicy):
         """
         Filter B histories and draw K posterior samples of each.
 
-        With `warm_start`, a history whose rows but the newest are the rows but the oldest of a history
-        filtered before (the same driver one step later, as the predictor sees it) starts from that
-        posterior (`refilter_driver`); the others, and those whose history changed too much, from the prior.
+        With `warm_start`, a history whose rows but the newest 1 … WARM_START_SHIFTS are the rows but the
+        oldest as many of a history filtered before (the same driver some steps later, as the predictor sees
+        it) starts from that posterior (`refilter_driver`); the others, and those whose history changed too
+        much, from the prior.
 
         :param channels: (B, H, len(TRACK_CHANNELS)) raw observable channels, oldest row first.
         :param rng: the source of every random draw.
@@ -213,11 +218,10 @@ class IDMFilter(DriverPolicy):
         channels = np.ascontiguousarray(channels, np.float64)
         obs = observations(channels, self._road, c.merger_jump)
         drivers, k, p = obs.rows.shape[0], int(samples), c.particles
-        keys = [row.tobytes() for row in channels[:, :-1]] if c.warm_start else []
         # a history of one row repeated (a vehicle just seen) is its own successor: never carried
         padding = np.all(channels[:, :-1] == channels[:, 1:], axis=(1, 2))
-        previous = [None if blank else self._carried.get(key) for key, blank in zip(keys, padding)] \
-            if c.warm_start else [None] * drivers
+        previous = [None if blank or not c.warm_start else self._carried_before(history)
+                    for history, blank in zip(channels, padding)]
         warm = np.array([entry is not None for entry in previous], bool)
         u = np.zeros((drivers, p, N_LATENT))
         parameters, log_lik = np.zeros((drivers, p, N_PARAMETERS)), np.zeros((drivers, p))
@@ -249,14 +253,24 @@ class IDMFilter(DriverPolicy):
                 target[index] = part
         if c.warm_start:
             for d in np.nonzero(~padding)[0]:
-                self._carry(channels[d, 1:].tobytes(), (u[d].copy(), parameters[d].copy(), log_lik[d].copy()))
+                population = (u[d].copy(), parameters[d].copy(), log_lik[d].copy())
+                for shift in range(1, min(WARM_START_SHIFTS, channels.shape[1] - 1) + 1):
+                    self._carry(channels[d, shift:].tobytes(), population)
         # a yield carries into the rollout only to the same merger
         flags &= obs.same_merger_now[:, None]
         sample_flags &= obs.same_merger_now[:, None]
         return Posterior(parameters, flags, u, sample_parameters, sample_flags, sample_u, diagnostics, obs.observed)
 
+    def _carried_before(self, history: NDArray[np.float64]) -> tuple | None:
+        """Return the posterior of this history 1 … WARM_START_SHIFTS rows before (the nearest one), or None."""
+        for shift in range(1, min(WARM_START_SHIFTS, len(history) - 1) + 1):
+            population = self._carried.get(history[:-shift].tobytes())
+            if population is not None:
+                return population
+        return None
+
     def _carry(self, key: bytes, population: tuple) -> None:
-        """Keep a posterior for the history that continues this one (at most WARM_START_CACHE of them)."""
+        """Keep a posterior for a history that continues this one (at most WARM_START_CACHE keys)."""
         self._carried[key] = population
         self._carried.move_to_end(key)
         while len(self._carried) > WARM_START_CACHE:
