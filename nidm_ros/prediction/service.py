@@ -89,11 +89,13 @@ class PredictorConfig(Validated):
     """Vehicles beyond this many in one scene are rejected (nearest to the ramp's end kept): 1 to 256."""
     seed: int = 0
     """Seed of the latent samples, >= 0 (each prediction reseeds with seed + the scene's step count)."""
-    merger_driver: str = 'posterior'
+    merger_driver: str = 'prior'
     """The driver of an on-ramp or merging vehicle without a plan: 'posterior' (each sample draws the driver
     from the world's posterior given the vehicle's history, the Bayesian filter's: its accelerations on the
     ramp inform its parameters), 'prior' (from the world's prior, so the samples span the merge times a
-    planner must expect) or 'mid_range' (ψ = 0.5 parameters in every sample)."""
+    planner must expect; the default: the posterior's filter costs the node 2-4 ms per scene at p50, more under
+    load, docs/ros.md)
+    or 'mid_range' (ψ = 0.5 parameters in every sample)."""
     model_parameters_in_world: bool = True
     """An on-ramp car's MOBIL judges how a model-driven follower would brake for it with that sample's
     θ_IDM from the model (NIDM), instead of mid-range parameters; models without θ_IDM always use mid-range."""

@@ -22,7 +22,9 @@ def nidm(*arguments: str, timeout: float = 600) -> subprocess.CompletedProcess:
 
 def test_demo_records_every_step_and_reports_the_rwse_of_the_shipped_model(tmp_path):
     out = tmp_path / 'demo'
-    done = nidm('demo', '--episodes', '1', '--steps', '40', '--rate', '20', '--samples', '4', '--out', str(out))
+    # 2x real time: the test is that the pipeline works end to end, not how fast a slow machine predicts (at 20x
+    # the predictor dropped all but 6 of the 40 scenes on a machine at 23 GFLOP/s, the code of stop 20 as well)
+    done = nidm('demo', '--episodes', '1', '--steps', '40', '--rate', '2', '--samples', '4', '--out', str(out))
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert 'Traceback' not in done.stdout + done.stderr
     for node in ('evaluator', 'predictor', 'simulator'):

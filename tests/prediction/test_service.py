@@ -230,12 +230,11 @@ def test_the_bayesian_filter_predicts_through_the_predictor():
 
 
 def test_an_on_ramp_car_is_driven_by_its_posterior_given_its_accelerations_on_the_ramp(scaler):
-    # 'posterior' (the default) draws the ramp car's driver per sample from the Bayesian filter's posterior
+    # 'posterior' draws the ramp car's driver per sample from the Bayesian filter's posterior
     # given its 3 s on the ramp; 'prior' from the world's prior: its future narrows, and towards the truth
     from nidm_ros.evaluation.service_protocol import scene_at
     from nidm_ros.sim import simulate
 
-    assert PredictorConfig().merger_driver == 'posterior'
     log = simulate(SimConfig(), 3, range(12), steps=100)
     spread, error = {}, {}
     for driver in ('posterior', 'prior'):
