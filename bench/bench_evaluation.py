@@ -77,7 +77,8 @@ def main() -> None:
         policy, info = load_checkpoint(path)
         paths: set[str] = set()
         fast = timed(policy, info, protocol, episodes, compiled=True, paths=paths)
-        slow = timed(policy, info, protocol, episodes, compiled=False) if model not in ('lstm',) else fast
+        window = getattr(info.model_config, 'memory', None) == 'window'  # a minute a run: timed once
+        slow = fast if window else timed(policy, info, protocol, episodes, compiled=False)
         path = '+'.join(sorted(paths))
         figures['models'][model] = {'seconds': fast, 'act_seconds': slow, 'path': path}
         print(f'{model:>10}: {figures["rollouts"]} rollouts in {fast:6.2f} s on the {path} path (target ≤ '

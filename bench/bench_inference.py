@@ -15,9 +15,10 @@ samples, 5 s horizon. Targets (issue 11), p50 on one core: 6 × 20: NIDM ≤ 1.5
 ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms. The FLOPs of a prediction, against the measured matmul peak: the torch
 operations it runs (FlopCounterMode, and every LSTM layer's 8·hidden·(inputs + hidden) per row and
 time step, which that does not count), and the compiled step network's products per row-step it ran
-(NIDM skips it where the merger is masked). The LSTM re-encodes its 30-step window at every step, as
-the authors' lstm_vehicle.py does: about 26 GFLOP per 6 × 20 prediction, so no implementation
-reaches 5 ms on a core of about 100 GFLOP/s.
+(NIDM skips it where the merger is masked). The shipped LSTM carries its state, one cell step per
+step; a checkpoint with memory 'window' re-encodes its 30-step window at every step, as the authors'
+lstm_vehicle.py does: about 26 GFLOP per 6 × 20 prediction, so no implementation of that reaches
+5 ms on a core of about 100 GFLOP/s (the cases above 400 rows are skipped for it).
 """
 
 from __future__ import annotations
@@ -127,14 +128,15 @@ def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, rep
     return {**common.percentiles(times), 'flops': flops}
 
 
-def affordable(model: str, vehicles: int, samples: int, compiled: bool) -> bool:
+def affordable(config, vehicles: int, samples: int, compiled: bool) -> bool:
     """
     Say whether to time a case: skip where one prediction takes seconds.
 
-    The LSTM re-encodes its 30-step history at every step.
+    An LSTM of memory 'window' re-encodes its 30-step history at every step.
     """
     rows = vehicles * samples
-    return not (model == 'lstm' and rows > 400) and not (not compiled and rows > 4000)
+    window = getattr(config, 'memory', None) == 'window'
+    return not (window and rows > 400) and not (not compiled and rows > 4000)
 
 
 def main() -> None:
@@ -169,7 +171,7 @@ def main() -> None:
         for vehicles, samples in grid:
             row = {}
             for compiled in (True, False):
-                if affordable(model, vehicles, samples, compiled):
+                if affordable(info.model_config, vehicles, samples, compiled):
                     row['compiled' if compiled else 'act'] = time_predictor(policy, info, scenes[vehicles], samples,
                                                                             compiled, repeats, args.merger_driver)
             rows[f'{vehicles}x{samples}'] = row

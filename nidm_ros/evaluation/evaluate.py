@@ -132,7 +132,7 @@ class Job:
 
 
 def plan_jobs(config: EvaluationConfig) -> list[Job]:
-    """Every job of a run, the slowest first (the LSTM re-encodes its history at every step)."""
+    """Every job of a run, the slowest first (the IDM filter, and an LSTM that re-encodes its window at every step)."""
     jobs = []
     for protocol in config.protocols:
         scenarios = config.scenarios if protocol == 'closed_loop' else ('default',)
@@ -142,7 +142,7 @@ def plan_jobs(config: EvaluationConfig) -> list[Job]:
         if protocol in SERVICE_ABLATIONS:
             models = [m for m in ABLATION_MODELS if m in config.models]
         jobs += [Job(protocol, s, seed, m) for s in scenarios for seed in config.seeds for m in models]
-    cost = {'lstm': 0, 'idm_filter': 1}
+    cost = {'idm_filter': 0, 'lstm': 1}
     return sorted(jobs, key=lambda j: (cost.get(j.model, 2), not j.protocol.startswith('service')))
 
 

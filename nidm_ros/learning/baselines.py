@@ -3,8 +3,12 @@ The paper's four baselines behind the same begin/act interface as NIDM.
 
 - MLP: the current features -> 2 ReLU hidden layers -> a Gaussian over the acceleration (the
   paper's "4-layer" MLP: input, two hidden, output), trained by the likelihood of a^t.
-- LSTM: the same Gaussian head on an LSTM over the history; in a rollout it re-encodes the
-  sliding window of the last H steps at every step, as in training.
+- LSTM: the same Gaussian head on an LSTM that carries its state through the history and on
+  through the rollout, one cell step per step (the paper: "it also maintains an internal state that
+  conditions the policy on the vehicles' motion history"), trained on the likelihood of every
+  action of a window's history and future. `memory='window'` is the authors' variant
+  (lstm_vehicle.py): it re-encodes the sliding window of the last H steps at every step, 30 cell
+  steps per step, and learns only a^t (the checkpoints written before the option load as it).
 - Latent-MLP (Morton et al. 2017): a 2-layer LSTM encodes the history into Q(Z|history), with
   the fixed prior N(0, I); an MLP on (Z, current features) gives a Gaussian mixture over the
   acceleration (the paper's GMM; the authors' code had a single Gaussian). Trained, like a VAE,
@@ -63,12 +67,23 @@ class MLPConfig:
     """Number of ReLU hidden layers."""
 
 
+LSTM_MEMORIES = ('carried', 'window')
+
+
 @dataclass(frozen=True)
 class LSTMConfig:
-    """Sizes of the LSTM policy."""
+    """Sizes and memory of the LSTM policy."""
 
     hidden: int = 128
     """Units of the history LSTM."""
+    memory: str = 'carried'
+    """'carried': the LSTM's state runs on through the rollout, one cell step per step, and training
+    scores every action of the window (history and future); 'window': the authors' sliding window,
+    re-encoded at every step, trained on a^t only."""
+
+    def __post_init__(self) -> None:
+        if self.memory not in LSTM_MEMORIES:
+            raise ConfigError(f'lstm: memory must be one of {", ".join(LSTM_MEMORIES)}, got {self.memory!r}')
 
 
 @dataclass(frozen=True)
@@ -214,14 +229,16 @@ class MLPPolicy(LikelihoodPolicy):
 # LSTM
 
 class LSTMState(NamedTuple):
-    window: torch.Tensor
-    """(N, H − 1, 13) the standardized features of the steps before the current one."""
+    window: torch.Tensor | None
+    """memory 'window': (N, H − 1, 13) the standardized features of the steps before the current one."""
+    memory: tuple[torch.Tensor, torch.Tensor] | None
+    """memory 'carried': the LSTM's (h, c), each (1, N, hidden), after the steps before the current one."""
     generator: torch.Generator | None
     """The source of the action noise."""
 
 
 class LSTMPolicy(LikelihoodPolicy):
-    """Gaussian policy on an LSTM over the last H steps."""
+    """Gaussian policy on an LSTM over the motion history."""
 
     model_name = 'lstm'
 
@@ -233,16 +250,38 @@ class LSTMPolicy(LikelihoodPolicy):
     def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None,
               generator: torch.Generator | None = None, channels: torch.Tensor | None = None) -> LSTMState:
         # the first act receives the current step, the history's last row, again
-        return LSTMState(window=repeat_rows(history[:, :-1], samples), generator=generator)
+        before = history[:, :-1]  # (B, H − 1, 13)
+        if self.config.memory == 'window':
+            return LSTMState(window=repeat_rows(before, samples), memory=None, generator=generator)
+        if before.shape[1] == 0:
+            return LSTMState(window=None, memory=None, generator=generator)  # nn.LSTM starts from zeros
+        _, (h, c) = self.encoder.lstm(before)  # (1, B, hidden) each: the samples share the history
+        memory = (repeat_rows(h.transpose(0, 1), samples).transpose(0, 1).contiguous(),
+                  repeat_rows(c.transpose(0, 1), samples).transpose(0, 1).contiguous())  # (1, N, hidden)
+        return LSTMState(window=None, memory=memory, generator=generator)
 
     def act(self, state: LSTMState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, LSTMState]:
-        window = torch.cat([state.window, features[:, None]], dim=1)  # (N, H, 13)
-        action = self.gaussian_action(self.head(self.encoder(window)), state.generator)
-        return action, state._replace(window=window[:, 1:])
+        if state.window is not None:
+            window = torch.cat([state.window, features[:, None]], dim=1)  # (N, H, 13)
+            action = self.gaussian_action(self.head(self.encoder(window)), state.generator)
+            return action, state._replace(window=window[:, 1:])
+        out, memory = self.encoder.lstm(features[:, None], state.memory)  # one cell step: out (N, 1, hidden)
+        return self.gaussian_action(self.head(out[:, 0]), state.generator), state._replace(memory=memory)
 
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
-        """Negative log-likelihood of a^t given the history."""
-        return self.gaussian_loss(self.head(self.encoder(batch.history)), batch.accel[:, 0])
+        """
+        Return the negative log-likelihood of the actions.
+
+        'window': of a^t given the history. 'carried': of every action of the window, each given
+        the rows up to its own (the features of row s carry a^{s−1}, never a^s), over the history
+        rows t−H+1..t and the future rows t+1..t+F−1, as the rollout sees them.
+        """
+        if self.config.memory == 'window':
+            return self.gaussian_loss(self.head(self.encoder(batch.history)), batch.accel[:, 0])
+        rows = torch.cat([batch.history, batch.future[:, :-1]], dim=1)  # (B, H + F − 1, 13)
+        target = torch.cat([batch.history_accel, batch.accel[:, 1:]], dim=1)  # (B, H + F − 1)
+        out, _ = self.encoder.lstm(rows)  # (B, H + F − 1, hidden)
+        return self.gaussian_loss(self.head(out), target)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -214,3 +214,54 @@ def test_configs_are_frozen_dataclasses_with_defaults(model_name, dataset):
     assert dataclasses.is_dataclass(config)
     with pytest.raises(dataclasses.FrozenInstanceError):
         setattr(config, dataclasses.fields(config)[0].name, 1)
+
+
+@pytest.mark.parametrize('samples', [1, 3])
+def test_the_carried_lstm_acts_in_a_rollout_as_it_was_trained(dataset, data, samples):
+    """Stepping its state through a teacher-forced future gives the outputs training scores, row for row."""
+    policy = tiny_policy('lstm', dataset)
+    assert policy.config.memory == 'carried'
+    policy.stochastic = False
+    batch = data.batch(data.train_index[:5])
+    rows = torch.cat([batch.history, batch.future[:, :-1]], dim=1)  # (B, H + F − 1, 13)
+    with torch.no_grad():
+        trained, _ = policy.encoder.lstm(rows)
+        trained = policy.to_accel(policy.head(trained)[..., 0])  # (B, H + F − 1) the means the loss scores
+        state = policy.begin(batch.history, samples)
+        acted = []
+        for k in range(batch.future.shape[1]):
+            step = rows[:, batch.history.shape[1] - 1 + k].repeat_interleave(samples, dim=0)  # row t + k
+            action, state = policy.act(state, step, batch.channels[:, k].repeat_interleave(samples, dim=0))
+            acted.append(action.accel.reshape(-1, samples))
+    acted = torch.stack(acted, dim=1)  # (B, F, samples)
+    expected = trained[:, batch.history.shape[1] - 1:, None].expand_as(acted)
+    assert torch.allclose(acted, expected, atol=1e-5)
+
+
+def test_the_carried_lstm_learns_every_action_and_none_it_sees(dataset, data):
+    """Its loss scores the window's last action a^{t+F−1}, which the sliding window's loss (a^t only) never sees."""
+    policy = tiny_policy('lstm', dataset)
+    batch = data.batch(data.train_index[:4])
+    context = None
+    base = policy.loss(batch, context)['nll']
+    later = batch._replace(accel=torch.cat([batch.accel[:, :-1], batch.accel[:, -1:] + 5.0], dim=1))
+    assert policy.loss(later, context)['nll'] > base  # the last target a^{t+F−1} is scored
+    window = tiny_policy('lstm', dataset)
+    window = build_policy('lstm', dataclasses.replace(window.config, memory='window'), dataset.scaler)
+    assert torch.equal(window.loss(later, context)['nll'], window.loss(batch, context)['nll'])  # a^t only
+
+
+def test_an_lstm_checkpoint_written_before_the_memory_option_loads_as_the_window_it_was(dataset, data, tmp_path):
+    from nidm_ros.learning.checkpoint import content_digest, DIGEST_KEY, load_checkpoint, save_checkpoint
+    from nidm_ros.learning.train import TrainConfig
+    policy = build_policy('lstm', dataclasses.replace(tiny_config('lstm', dataset), memory='window'), dataset.scaler)
+    path = save_checkpoint(tmp_path / 'old.pt', policy, model_name='lstm', model_config=policy.config,
+                           train_config=TrainConfig(), scaler=dataset.scaler, sim_config=dataset.sim_config,
+                           dataset={}, metrics={})
+    payload = torch.load(path, weights_only=True)
+    del payload['model_config']['memory']  # as the checkpoints of before wrote it
+    payload[DIGEST_KEY] = content_digest(payload)
+    torch.save(payload, path)
+    assert load_checkpoint(path)[1].model_config.memory == 'window'
+    with pytest.raises(ConfigError, match='memory'):
+        dataclasses.replace(policy.config, memory='stateful')
