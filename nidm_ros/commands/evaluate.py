@@ -8,7 +8,7 @@ The flags are the fields of nidm_ros.evaluation.evaluate.EvaluationConfig.
 
 Examples
 --------
-  nidm evaluate                                        # everything (10–16 minutes on 2 cores)
+  nidm evaluate                                        # everything (about 8 minutes on 2 cores)
   nidm evaluate --models nidm cvae --seeds 7 --scenarios default --protocols closed_loop \
       --out runs/eval/results.md
   nidm evaluate --scenarios dense --set scenario.vehicle_counts=[12] --out runs/dense12/results.md
