@@ -32,7 +32,7 @@ from nidm_ros.evaluation.closed_loop import ProtocolConfig, run_closed_loop, sel
 from nidm_ros.evaluation.intervals import BootstrapConfig
 from nidm_ros.evaluation.scenarios import scenario_config, SCENARIOS
 from nidm_ros.evaluation.service_protocol import run_service_protocol, ServiceProtocolConfig
-from nidm_ros.prediction.service import MERGER_DRIVERS
+from nidm_ros.prediction.service import MERGER_DRIVERS, PredictorConfig
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.worlds import check_world
 
@@ -82,9 +82,9 @@ class EvaluationConfig(Validated):
     """Episodes per seed in the service protocol."""
     service_stride: int = 10
     """Steps between the service's predictions (it predicts from 3 s to 15 s)."""
-    service_merger: str = 'posterior'
-    """The service's on-ramp driver (the predictor's merger_driver): 'posterior' (the more accurate; the node's
-    default is 'prior', which is faster), 'prior' or 'mid_range'."""
+    service_merger: str = PredictorConfig.merger_driver
+    """The service's on-ramp driver (the predictor's merger_driver, whose default it takes): 'posterior',
+    'prior' or 'mid_range'."""
     prior_temperature: float = 0.0
     """τ for the latent models (NIDM, CVAE): their prior's test-time spread factor; 0 keeps each
     checkpoint's own (for a validation sweep: never choose it on the evaluation seeds)."""

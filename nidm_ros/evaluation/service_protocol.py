@@ -61,8 +61,8 @@ class ServiceProtocolConfig:
     """H, predicted steps (5 s)."""
     lead: str = 'constant_speed'
     """The frontmost car: 'constant_speed' (the service's assumption) or 'truth' (an oracle)."""
-    merger: str = 'posterior'
-    """The on-ramp car's driver: the predictor's `merger_driver` ('posterior', the default here, 'prior' or
+    merger: str = PredictorConfig.merger_driver
+    """The on-ramp car's driver: the predictor's `merger_driver` (its default: 'posterior'; 'prior' or
     'mid_range') or 'truth' (an oracle)."""
     merge_decision: str = 'predicted'
     """When the on-ramp car merges: 'predicted' (its driver decides in the predicted world) or 'truth'

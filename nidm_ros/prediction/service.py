@@ -68,6 +68,8 @@ MAX_HORIZON_STEPS = 1000
 """Highest H (horizon_steps): 100 s at 10 Hz."""
 MAX_VEHICLES = 256
 """Highest max_vehicles."""
+MAX_MERGER_PARTICLES = 4096
+"""Highest merger_particles (the filter's memory and time grow with them)."""
 MAX_PREDICTED_VALUES = 1_000_000
 """Highest samples × horizon_steps × max_vehicles (20 × 50 × 64 = 64 000 by default): about 32 MB
 per PredictionArray and a few times that while predicting."""
@@ -89,13 +91,14 @@ class PredictorConfig(Validated):
     """Vehicles beyond this many in one scene are rejected (nearest to the ramp's end kept): 1 to 256."""
     seed: int = 0
     """Seed of the latent samples, >= 0 (each prediction reseeds with seed + the scene's step count)."""
-    merger_driver: str = 'prior'
-    """The driver of an on-ramp or merging vehicle without a plan: 'posterior' (each sample draws the driver
-    from the world's posterior given the vehicle's history, the Bayesian filter's: its accelerations on the
-    ramp inform its parameters), 'prior' (from the world's prior, so the samples span the merge times a
-    planner must expect; the default: the posterior's filter costs the node 2-4 ms per scene at p50, more under
-    load, docs/ros.md)
-    or 'mid_range' (ψ = 0.5 parameters in every sample)."""
+    merger_driver: str = 'posterior'
+    """The driver of an on-ramp or merging vehicle without a plan: 'posterior' (the default: each sample draws
+    the driver from the world's posterior given the vehicle's history, the Bayesian filter's: its accelerations
+    on the ramp inform its parameters, and so its merge time), 'prior' (from the world's prior: the samples span
+    every merge time the world allows) or 'mid_range' (ψ = 0.5 parameters in every sample)."""
+    merger_particles: int = 64
+    """P, the particles of the filter behind merger_driver 'posterior', 2 to 4096 (the filter's own default
+    is 192: for the merge time 64 predict as well at a third of the cost, models/README.md)."""
     model_parameters_in_world: bool = True
     """An on-ramp car's MOBIL judges how a model-driven follower would brake for it with that sample's
     θ_IDM from the model (NIDM), instead of mid-range parameters; models without θ_IDM always use mid-range."""
@@ -122,6 +125,9 @@ class PredictorConfig(Validated):
             raise ConfigError('predictor: model or checkpoint must name a model')
         if self.merger_driver not in MERGER_DRIVERS:
             raise ConfigError(f"predictor: merger_driver must be one of {', '.join(MERGER_DRIVERS)}")
+        if not 2 <= self.merger_particles <= MAX_MERGER_PARTICLES:
+            raise ConfigError(f'predictor: merger_particles must be 2 to {MAX_MERGER_PARTICLES}, '
+                              f'got {self.merger_particles}')
         return self
 
 
@@ -381,7 +387,8 @@ class ScenePredictor:
         """
         if self._merger_filter is None:
             from nidm_ros.learning.idm_filter import IDMFilter, IDMFilterConfig
-            self._merger_filter = IDMFilter(IDMFilterConfig.of_world(self.sim_config))
+            self._merger_filter = IDMFilter(IDMFilterConfig.of_world(self.sim_config,
+                                                                     particles=self.config.merger_particles))
         return self._merger_filter
 
     def short_histories(self) -> list[int]:
