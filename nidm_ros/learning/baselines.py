@@ -256,8 +256,8 @@ class LSTMPolicy(LikelihoodPolicy):
         if before.shape[1] == 0:
             return LSTMState(window=None, memory=None, generator=generator)  # nn.LSTM starts from zeros
         _, (h, c) = self.encoder.lstm(before)  # (1, B, hidden) each: the samples share the history
-        memory = (repeat_rows(h.transpose(0, 1), samples).transpose(0, 1).contiguous(),
-                  repeat_rows(c.transpose(0, 1), samples).transpose(0, 1).contiguous())  # (1, N, hidden)
+        # (1, N, hidden) each, sample-major as repeat_rows
+        memory = (h.repeat_interleave(samples, dim=1), c.repeat_interleave(samples, dim=1))
         return LSTMState(window=None, memory=memory, generator=generator)
 
     def act(self, state: LSTMState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, LSTMState]:

@@ -238,17 +238,14 @@ def test_the_carried_lstm_acts_in_a_rollout_as_it_was_trained(dataset, data, sam
     assert torch.allclose(acted, expected, atol=1e-5)
 
 
-def test_the_carried_lstm_learns_every_action_and_none_it_sees(dataset, data):
-    """Its loss scores the window's last action a^{t+F−1}, which the sliding window's loss (a^t only) never sees."""
+def test_the_carried_lstm_scores_the_windows_last_action_and_the_sliding_window_does_not(dataset, data):
+    """The carried loss scores a^{t+F−1}; the sliding window's loss scores a^t only."""
     policy = tiny_policy('lstm', dataset)
     batch = data.batch(data.train_index[:4])
-    context = None
-    base = policy.loss(batch, context)['nll']
     later = batch._replace(accel=torch.cat([batch.accel[:, :-1], batch.accel[:, -1:] + 5.0], dim=1))
-    assert policy.loss(later, context)['nll'] > base  # the last target a^{t+F−1} is scored
-    window = tiny_policy('lstm', dataset)
-    window = build_policy('lstm', dataclasses.replace(window.config, memory='window'), dataset.scaler)
-    assert torch.equal(window.loss(later, context)['nll'], window.loss(batch, context)['nll'])  # a^t only
+    assert policy.loss(later, None)['nll'] > policy.loss(batch, None)['nll']  # the last target a^{t+F−1} is scored
+    window = build_policy('lstm', dataclasses.replace(tiny_config('lstm', dataset), memory='window'), dataset.scaler)
+    assert torch.equal(window.loss(later, None)['nll'], window.loss(batch, None)['nll'])  # a^t only
 
 
 def test_an_lstm_checkpoint_written_before_the_memory_option_loads_as_the_window_it_was(dataset, data, tmp_path):

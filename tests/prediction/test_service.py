@@ -249,7 +249,8 @@ def test_an_on_ramp_car_is_driven_by_its_posterior_given_its_accelerations_on_th
                     spread[driver].append(f.position[:, -1].std())
                     error[driver].append(np.sqrt(np.mean((f.position[:, -1] - log.position[e, 90, f.vehicle_id]) ** 2)))
     assert len(spread['prior']) >= 5
-    assert PredictorConfig().merger_driver == 'posterior' and core.merger_filter().config.particles == 64
+    assert PredictorConfig().merger_driver == 'posterior'
+    assert core.merger_filter().config.particles == core.config.merger_particles
     assert np.mean(spread['posterior']) < 0.5 * np.mean(spread['prior'])
     assert np.mean(error['posterior']) < 0.5 * np.mean(error['prior'])
 
