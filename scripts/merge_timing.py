@@ -1,7 +1,7 @@
 """
 When the service's on-ramp car merges, against when it truly did: what each assumption costs.
 
-  .venv/bin/python scripts/merge_timing.py models/nidm.pt [--seeds 5 101]
+  .venv/bin/python scripts/merge_timing.py models/nidm.pt [--seeds 5 101] [--merger-particles 192 64 32]
 
 Feeds the episodes of the service protocol (`nidm_ros.evaluation.service_protocol`, 40 per seed, a
 prediction every 1 s from 3 s to 15 s, K = 10, 5 s horizon) to the predictor on validation seeds
@@ -16,6 +16,10 @@ assumptions:
 - the followers, as the merger's MOBIL judges how the one it would cut in front of would brake:
   `model` (the model's θ_IDM where it has one, the default), `mid_range`, or `truth` (an oracle:
   every main-road driver's true parameters).
+
+`--merger-particles` repeats the posterior rows for each P of the merger's filter
+(`PredictorConfig.merger_particles`). Each row also prints the seconds its predictions took, so
+the filter's cost reads against the prior merger's row of the same run.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import time
 
 import numpy as np
 import torch
@@ -55,20 +60,25 @@ def true_followers(prepared, truth, e: int) -> None:
     prepared.drivers = dataclasses.replace(prepared.drivers, **arrays)
 
 
-def merge_starts(policy, info, seed: int, merger: str, followers: str) -> np.ndarray:
-    """(n, 3) true start, the samples' median start, whether the true one lies outside their range."""
+def merge_starts(policy, info, seed: int, merger: str, followers: str,
+                 particles: int = PredictorConfig.merger_particles) -> tuple[np.ndarray, float]:
+    """
+    Return (n, 3) rows and the seconds the predictions took.
+
+    Each row: the true start, the samples' median start, whether the true one lies outside their range.
+    """
     protocol = ServiceProtocolConfig(seed=seed, merger=merger)
     h, steps = protocol.horizon_steps, list(protocol.prediction_steps)
     world = SimConfig()
     truth = simulate(protocol.world, world, seed, protocol.episodes, steps=steps[-1] + h + 1)
     config = PredictorConfig(samples=protocol.samples, horizon_steps=h,
                              merger_driver='mid_range' if merger == 'truth' else merger,
-                             model_parameters_in_world=followers == 'model')
+                             model_parameters_in_world=followers == 'model', merger_particles=particles)
     history = int((info.dataset or {}).get('config', {}).get('history_steps', 30))
     predictors = [ScenePredictor(policy, info.scaler, info.sim_config, history, config)
                   for _ in range(protocol.episodes)]
     generator = torch.Generator().manual_seed(0)
-    rows = []
+    rows, seconds = [], 0.0
     for t in range(steps[-1] + 1):
         for e, predictor in enumerate(predictors):
             predictor.update(scene_at(truth, e, t, world.road.dt))
@@ -79,7 +89,10 @@ def merge_starts(policy, info, seed: int, merger: str, followers: str) -> np.nda
             _apply_oracles(scene, truth, e, t, h, protocol)
             if followers == 'truth':
                 true_followers(scene, truth, e)
-        for e, forecast in enumerate(predict_prepared(predictors, prepared, generator)):
+        started = time.perf_counter()
+        forecasts = predict_prepared(predictors, prepared, generator)
+        seconds += time.perf_counter() - started
+        for e, forecast in enumerate(forecasts):
             for vehicle in forecast.vehicles:
                 v = vehicle.vehicle_id
                 if vehicle.method != METHOD_SIMULATOR or truth.merge_state[e, t, v] != KEEP_LANE:
@@ -91,7 +104,7 @@ def merge_starts(policy, info, seed: int, merger: str, followers: str) -> np.nda
                 moved = np.diff(lateral, axis=1) > 1e-6  # (K, H): moving over during step j
                 start = np.where(moved.any(axis=1), np.argmax(moved, axis=1), h)  # (K,)
                 rows.append((true_start, np.median(start), true_start < start.min() or true_start > start.max()))
-    return np.array(rows, float)
+    return np.array(rows, float), seconds
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--seeds', type=int, nargs='+', default=[5, 101])
     parser.add_argument('--mergers', nargs='+', choices=MERGERS, default=list(MERGERS))
     parser.add_argument('--followers', nargs='+', choices=FOLLOWERS, default=list(FOLLOWERS))
+    parser.add_argument('--merger-particles', type=int, nargs='+', default=[PredictorConfig.merger_particles],
+                        help="P of the posterior merger's filter (each P a row)")
     args = parser.parse_args(argv)
     limit_threads(1)  # one thread, as the predictor node runs
     try:
@@ -108,12 +123,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f'error: {error}', file=sys.stderr)
         return 2
     print(f'{info.model_name}: predicted merge starts against the true ones, seeds {args.seeds}')
-    print(f'{"merger":>10} {"followers":>10} {"predictions":>11} {"|median - true| [steps]":>24} {"true outside":>13}')
+    print(f'{"merger":>10} {"followers":>10} {"particles":>9} {"predictions":>11} {"|median - true| [steps]":>24} '
+          f'{"true outside":>13} {"predicting [s]":>15}')
     for merger in args.mergers:
         for followers in args.followers:
-            rows = np.concatenate([merge_starts(policy, info, seed, merger, followers) for seed in args.seeds])
-            print(f'{merger:>10} {followers:>10} {len(rows):>11} {np.abs(rows[:, 1] - rows[:, 0]).mean():>24.2f} '
-                  f'{100 * rows[:, 2].mean():>12.0f}%')
+            posterior = merger == 'posterior'  # the only merger the filter draws
+            for particles in (args.merger_particles if posterior else [PredictorConfig.merger_particles]):
+                results = [merge_starts(policy, info, seed, merger, followers, particles) for seed in args.seeds]
+                rows = np.concatenate([r for r, _ in results])
+                print(f'{merger:>10} {followers:>10} {particles if posterior else "-":>9} {len(rows):>11} '
+                      f'{np.abs(rows[:, 1] - rows[:, 0]).mean():>24.2f} {100 * rows[:, 2].mean():>12.0f}% '
+                      f'{sum(t for _, t in results):>15.2f}')
     return 0
 
 
