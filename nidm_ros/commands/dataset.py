@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from nidm_ros.commands import flag_type
 from nidm_ros.commands.simulate import add_config_arguments, config_from_args, memory_check, output_file
 from nidm_ros.data.dataset import build_dataset, DatasetConfig
 from nidm_ros.sim.config import ConfigError
@@ -33,8 +34,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = DatasetConfig()
     parser.add_argument('--out', type=Path, default=DEFAULT_PATH, help=f'output file (default {DEFAULT_PATH})')
     for f in dataclasses.fields(DatasetConfig):
-        parser.add_argument('--' + f.name.replace('_', '-'), type=type(getattr(defaults, f.name)),
-                            default=getattr(defaults, f.name), help=f'(default {getattr(defaults, f.name)})')
+        value = getattr(defaults, f.name)
+        parser.add_argument('--' + f.name.replace('_', '-'), type=flag_type(value), default=value,
+                            help=f'(default {str(value).lower() if isinstance(value, bool) else value})')
     add_config_arguments(parser)
 
 

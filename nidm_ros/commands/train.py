@@ -31,6 +31,7 @@ from typing import Any
 import torch.distributed as dist
 
 from nidm_ros.cli import CommandError
+from nidm_ros.commands import flag_type
 from nidm_ros.configuration import ConfigError, with_overrides
 from nidm_ros.data.dataset import Dataset
 from nidm_ros.learning.batches import WindowData
@@ -40,21 +41,6 @@ from nidm_ros.learning.registry import default_config, LEARNED_MODELS
 from nidm_ros.learning.train import train, TrainConfig, TrainingError
 
 DEFAULT_DATASET = Path('data/dataset.npz')
-
-
-def _flag_type(default: Any) -> Any:
-    """Return the argparse type of a field: booleans parse true/false, the rest their default's type."""
-    if isinstance(default, bool):
-        return _boolean
-    return type(default)
-
-
-def _boolean(text: str) -> bool:
-    if text.lower() in ('true', '1', 'yes'):
-        return True
-    if text.lower() in ('false', '0', 'no'):
-        return False
-    raise argparse.ArgumentTypeError(f'expected true or false, got {text!r}')
 
 
 def _flag_fields() -> list[tuple[str, Any]]:
@@ -71,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f'dataset file (default {DEFAULT_DATASET})')
     parser.add_argument('--out', type=Path, default=None, help='checkpoint file (default models/<model>.pt)')
     for name, value in _flag_fields():
-        parser.add_argument('--' + name.replace('_', '-'), type=_flag_type(value), default=value,
+        parser.add_argument('--' + name.replace('_', '-'), type=flag_type(value), default=value,
                             help=f'(default {str(value).lower() if isinstance(value, bool) else value})')
     parser.add_argument('--set', dest='overrides', action='append', default=[], metavar='KEY=VALUE',
                         help='override a model configuration field, e.g. --set latent_dim=3 (repeatable)')

@@ -5,7 +5,10 @@ The training dataset: simulated episodes cut into 3 s history / 5 s future windo
 windows whose ego has a leader throughout (the authors' rule; the lead car is never predicted)
 and that contain some acceleration (|a| > 0.1 m/s² in the history and in the future), splits
 70/30 by episode and fits the standardization statistics on the training split only (the
-authors' code fitted them on both splits). The file carries its metadata: seed, simulator
+authors' code fitted them on both splits). With `merged_cars` (the default) it also follows the
+on-ramp car after its merge, as the predictor predicts it: from the step it has finished merging
+and has a leader, its history reaching back onto the ramp (the authors followed main-road
+drivers only, so a model never saw a car come in from the ramp). The file carries its metadata: seed, simulator
 config, feature names and units, scaler, window sizes and a format tag, so that training can
 refuse a dataset it does not understand.
 """
@@ -68,6 +71,19 @@ class DatasetConfig(Validated):
     """Seed of the episode shuffle that makes the split."""
     world: str = 'builtin'
     """Where the episodes come from: 'builtin' (nidm_ros.sim) or 'sumo' (nidm_ros.sumo)."""
+    merged_cars: bool = True
+    """Also keep the windows of every on-ramp car that start once it has merged and has a leader
+    throughout its future (its history may lie on the ramp, without a leader: the scene the
+    predictor sees). False: main-road drivers only, the authors' data (and every file written
+    before the field existed)."""
+
+    FIELDS_BEFORE_THEY_EXISTED = {'merged_cars': False}
+    """What a dataset record written before a field existed meant by leaving it out."""
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any]) -> 'DatasetConfig':
+        """Return the configuration that a dataset file or a checkpoint's dataset record holds."""
+        return cls(**{**cls.FIELDS_BEFORE_THEY_EXISTED, **record})
 
     def validate(self) -> 'DatasetConfig':
         """Raise ConfigError for sizes that make no window."""
@@ -183,7 +199,7 @@ class Dataset:
         try:
             dataset = Dataset(tracks=arrays.pop('tracks'), windows=arrays.pop('windows'), split=arrays.pop('split'),
                               track_info={k[5:]: v for k, v in arrays.items() if k.startswith('info_')},
-                              scaler=Scaler(**meta['scaler']), config=DatasetConfig(**meta['config']),
+                              scaler=Scaler(**meta['scaler']), config=DatasetConfig.from_record(meta['config']),
                               sim_config=SimConfig.from_dict(meta['sim_config']),
                               meta={k: meta[k] for k in ('seed', 'created_s', 'version', 'sumo_version',
                                                          'sumo_config') if k in meta})
@@ -215,11 +231,19 @@ class Dataset:
         return ''
 
 
-def find_windows(tracks: NDArray[np.float32], has_leader: NDArray[np.bool_],
-                 config: DatasetConfig) -> NDArray[np.int64]:
+def find_windows(tracks: NDArray[np.float32], has_leader: NDArray[np.bool_], config: DatasetConfig,
+                 from_ramp: NDArray[np.bool_] | None = None,
+                 merged: NDArray[np.bool_] | None = None) -> NDArray[np.int64]:
     """
     Find every (track, t) whose history t−H+1..t and future t..t+F are usable.
 
+    A main-road driver's window needs a leader in every row (the authors' rule). An on-ramp car's
+    needs to have merged by row t and a leader from row t on: what the predictor asks of a vehicle
+    it predicts; its history may lie on the ramp.
+
+    :param has_leader: (n_tracks, steps) the ego has a leader.
+    :param from_ramp: (n_tracks,) the track is an on-ramp car's (default: none is).
+    :param merged: (n_tracks, steps) an on-ramp car has finished its merge (read where from_ramp).
     :return: (n_windows, 2) track index and prediction start t.
     """
     h, f = config.history_steps, config.future_steps
@@ -230,6 +254,10 @@ def find_windows(tracks: NDArray[np.float32], has_leader: NDArray[np.bool_],
     span = np.arange(-h + 1, f + 1)  # rows of one window, the last one for x^{t+F}
     rows = starts[:, None] + span[None, :]  # (n_starts, h + f)
     leader_ok = has_leader[:, rows].all(axis=2)  # (n_tracks, n_starts)
+    if from_ramp is not None and from_ramp.any():
+        assert merged is not None, 'find_windows: an on-ramp track needs its merged rows'
+        after_merge = merged[:, starts] & has_leader[:, rows[:, h - 1:]].all(axis=2)  # (n_tracks, n_starts)
+        leader_ok = np.where(from_ramp[:, None], after_merge, leader_ok)
     active = np.abs(tracks[..., CH['ego_accel']]) > config.min_activity
     history_active = active[:, rows[:, :h]].any(axis=2)
     future_active = active[:, rows[:, h - 1:h - 1 + f]].any(axis=2)
@@ -286,15 +314,18 @@ def build_dataset(config: DatasetConfig = DatasetConfig(), sim_config: SimConfig
     sim_config.validate()
     started = time.perf_counter()
     log = simulate(config.world, sim_config, config.seed, config.episodes, progress=progress)
-    tracks, info = episode_tracks(log, sim_config)
-    windows = find_windows(tracks, info.pop('has_leader'), config)
+    tracks, info = episode_tracks(log, sim_config, ramp_cars=config.merged_cars)
+    windows = find_windows(tracks, info.pop('has_leader'), config, info['from_ramp'], info.pop('merged'))
     rng = np.random.default_rng(config.split_seed)
     shuffled = rng.permutation(log.episode_index)
     train_episodes = set(shuffled[:int(round(config.train_fraction * len(shuffled)))].tolist())
     split = np.isin(info['episode'][windows[:, 0]], list(train_episodes))
     if split.all() or not split.any():
         raise ConfigError('dataset: the split left one side without windows; use more episodes')
-    scaler = fit_scaler(tracks, windows[split], sim_config.road.ramp_end, config)
+    # the statistics of the main-road drivers' windows, with or without the merged cars: a checkpoint
+    # trained before they were added keeps its scaler and can be fine-tuned on them
+    main_road = ~info['from_ramp'][windows[:, 0]]
+    scaler = fit_scaler(tracks, windows[split & main_road], sim_config.road.ramp_end, config)
     return Dataset(tracks=tracks, windows=windows, split=split, track_info=info, scaler=scaler,
                    config=config, sim_config=sim_config,
                    meta={'seed': config.seed, 'created_s': round(time.perf_counter() - started, 3),

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.sim.drivers import Drivers
 from nidm_ros.sim.episodes import EpisodeLog
-from nidm_ros.sim.world import gather, MERGING, Neighbours, NO_VEHICLE, TrafficState
+from nidm_ros.sim.world import gather, MERGED, MERGING, Neighbours, NO_VEHICLE, TrafficState
 
 if TYPE_CHECKING:  # the dataset module imports this one
     from nidm_ros.data.dataset import Scaler
@@ -93,18 +93,27 @@ def scene_features(channels: Any, fill: Any, ramp_end: float, xp: Any = np) -> A
     return xp.stack(out, -1)
 
 
-def episode_tracks(log: EpisodeLog, config: SimConfig) -> tuple[NDArray[np.float32], dict[str, NDArray]]:
+def episode_tracks(log: EpisodeLog, config: SimConfig,
+                   ramp_cars: bool = False) -> tuple[NDArray[np.float32], dict[str, NDArray]]:
     """
-    Cut a simulated batch into one track per main-road driver.
+    Cut a simulated batch into one track per main-road driver (and per on-ramp car).
 
     :param log: the simulated episodes.
     :param config: their configuration.
+    :param ramp_cars: also follow every vehicle that starts on the ramp, its tracks after all the
+        main-road drivers' (so those keep their indices); its rows on the ramp hold what a scene
+        shows there (no main-road leader, no merger).
     :return: tracks (n_tracks, steps, len(TRACK_CHANNELS)) float32, and per-track info: episode,
-        vehicle, has_leader (n_tracks, steps) and the driver's true parameters and ψ.
+        vehicle, has_leader (n_tracks, steps), from_ramp (n_tracks,), merged (n_tracks, steps: an
+        on-ramp car has finished its merge; True throughout for a main-road driver) and the driver's
+        true parameters and ψ.
     """
     drivers = log.drivers
-    ego_mask = drivers.exists & ~drivers.starts_on_ramp  # (E, V)
-    episode, vehicle = np.nonzero(ego_mask)  # (n_tracks,)
+    main_road = drivers.exists & ~drivers.starts_on_ramp  # (E, V)
+    episode, vehicle = np.nonzero(main_road)  # (n_tracks,)
+    if ramp_cars:
+        ramp_episode, ramp_vehicle = np.nonzero(drivers.exists & drivers.starts_on_ramp)
+        episode, vehicle = np.concatenate([episode, ramp_episode]), np.concatenate([vehicle, ramp_vehicle])
     steps = log.position.shape[1]
     rows, times = episode[:, None], np.arange(steps)[None, :]  # broadcast to (n_tracks, T)
 
@@ -137,8 +146,10 @@ def episode_tracks(log: EpisodeLog, config: SimConfig) -> tuple[NDArray[np.float
         put(name, own(values))
     if written != set(TRACK_CHANNELS):  # np.empty: every channel must have been written
         raise RuntimeError(f'episode_tracks wrote no {sorted(set(TRACK_CHANNELS) - written)}')
+    from_ramp = drivers.starts_on_ramp[episode, vehicle]  # (n_tracks,)
     info = {'episode': log.episode_index[episode], 'vehicle': vehicle,
-            'has_leader': (log.leader[episode, :, vehicle] != NO_VEHICLE)}
+            'has_leader': (log.leader[episode, :, vehicle] != NO_VEHICLE), 'from_ramp': from_ramp,
+            'merged': ~from_ramp[:, None] | (own(log.merge_state) == MERGED)}
     for name, values in drivers.as_arrays().items():
         if values.dtype.kind == 'f' and name != 'length':
             info[name] = values[episode, vehicle]

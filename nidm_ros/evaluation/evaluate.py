@@ -203,7 +203,8 @@ def run_job(config: EvaluationConfig, job: Job) -> tuple[Job, summary.DriverTota
         rollouts = run_service_protocol(policy, info.scaler, info.sim_config, history, world, service)
         totals = summary.service_totals(rollouts)
         totals.subsets = {'merge_pending': summary.service_totals(rollouts, rollouts.merge_pending),
-                          'after_merge': summary.service_totals(rollouts, ~rollouts.merge_pending)}
+                          'after_merge': summary.service_totals(rollouts, ~rollouts.merge_pending),
+                          'merged_car': summary.service_totals(rollouts, rollouts.from_ramp)}
     return job, totals, time.perf_counter() - started
 
 
@@ -384,7 +385,8 @@ def write_results(results: dict[str, Any], config: EvaluationConfig, out: Path, 
     for name in ('nidm', 'cvae'):
         if name in config.models:
             policy, info = load_model(config, name)
-            dataset = build_dataset(DatasetConfig(**info.dataset['config']), info.sim_config)  # the training data
+            training_data = DatasetConfig.from_record(info.dataset['config'])
+            dataset = build_dataset(training_data, info.sim_config)
             probe = latent_probe(policy, dataset)
             if probe is not None:
                 probes[name] = probe

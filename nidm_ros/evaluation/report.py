@@ -360,8 +360,9 @@ def service_section(results: dict) -> list[str]:
     for m in models_of(results, SERVICE, anchor=False):
         entry = results['groups'][SERVICE]['models'][m]
         cells = [NAMES[m], fmt(at(entry['pooled']['rwse_position'], 49))]
-        for subset in ('merge_pending', 'after_merge'):
-            cells.append(fmt(at(entry['subsets'][subset]['rwse_position'], 49)))
+        for subset in ('merge_pending', 'after_merge', 'merged_car'):
+            part = entry['subsets'].get(subset)  # results written before the merged car's subset have none
+            cells.append(fmt(at(part['rwse_position'], 49)) if part else '–')
         for ablation in ('service_true_merge/default', 'service_true_merger/default'):
             group = results['groups'].get(ablation, {}).get('models', {})
             cells.append(fmt(at(group[m]['pooled']['rwse_position'], 49)) if m in group else '–')
@@ -374,9 +375,11 @@ def service_section(results: dict) -> list[str]:
             'from 3 s to 15 s; scored are the vehicles the model predicts (the main-road followers, and the ramp '
             "car once merged), each against its true future. The service knows neither the lead's future (it "
             "keeps its speed) nor the merger's driver (" + merger + ' decides when it merges). Position RWSE at '
-            '5 s [m], overall, for predictions made while a merge is still to come and after it, and with oracles '
-            "that remove the service's assumptions one by one:", '',
-            *table(['model', 'service', 'merge to come', 'after the merge', 'true merge time', 'true merger and time'],
+            '5 s [m], overall, for predictions made while a merge is still to come and after it, of the merged car '
+            "itself (the on-ramp car once it has merged), and with oracles that remove the service's assumptions one "
+            'by one:', '',
+            *table(['model', 'service', 'merge to come', 'after the merge', 'the merged car', 'true merge time',
+                    'true merger and time'],
                    rows), '', *text, '',
             *calibration_section(results, SERVICE, 'service')]
 

@@ -106,6 +106,8 @@ class ServiceRollouts:
     """(P,) the step the prediction was made at."""
     merge_pending: NDArray[np.bool_]
     """(P,) an on-ramp car of the episode had not merged yet when the prediction was made."""
+    from_ramp: NDArray[np.bool_]
+    """(P,) the predicted vehicle is an on-ramp car, predicted once it had merged."""
     collision: NDArray[np.bool_]
     """(P, K) the predicted vehicle's footprint overlapped another predicted vehicle's in that sample."""
     idm_parameters: NDArray[np.float64] | None
@@ -197,7 +199,9 @@ def run_service_protocol(policy, scaler, model_config: SimConfig, history_steps:
         true_position=np.stack(out['true_position']), true_speed=np.stack(out['true_speed']),
         driver=driver.reshape(-1).astype(np.int64), episode=np.asarray(out['episode'], np.int64),
         vehicle=np.asarray(out['vehicle'], np.int64), step=np.asarray(out['step'], np.int64),
-        merge_pending=np.asarray(out['merge_pending'], bool), collision=np.stack(out['collision']),
+        merge_pending=np.asarray(out['merge_pending'], bool),
+        from_ramp=truth.drivers.starts_on_ramp[np.searchsorted(truth.episode_index, out['episode']), out['vehicle']],
+        collision=np.stack(out['collision']),
         idm_parameters=None if thetas[0] is None else np.stack(thetas), true_parameters=true_parameters, dt=dt)
 
 

@@ -14,11 +14,40 @@ def small():
     return build_dataset(DatasetConfig(episodes=20, seed=3))
 
 
-def test_every_window_has_a_leader_throughout_and_fits_in_its_episode(small):
+def test_every_main_road_window_has_a_leader_throughout_and_fits_in_its_episode(small):
     h, f = small.history_steps, small.future_steps
-    for track, t in small.windows[::50]:
+    main_road = small.windows[~small.track_info['from_ramp'][small.windows[:, 0]]]
+    for track, t in main_road[::50]:
         rows = small.tracks[track, t - h + 1:t + f + 1]
         assert len(rows) == h + f and (rows[:, CH['leader_exists']] == 1).all()
+
+
+def test_an_on_ramp_cars_windows_start_on_the_main_road_once_merged_with_a_leader_throughout_the_future(small):
+    from nidm_ros.sim import SimConfig
+    h, f = small.history_steps, small.future_steps
+    main_center = SimConfig().road.main_center
+    from_ramp = small.track_info['from_ramp']
+    ramp_windows = small.windows[from_ramp[small.windows[:, 0]]]
+    assert len(ramp_windows) > 0
+    for track, t in ramp_windows:
+        assert small.tracks[track, t, CH['ego_lateral']] >= main_center - 1e-6  # merged: in the main lane's centre
+        assert (small.tracks[track, t:t + f + 1, CH['leader_exists']] == 1).all()
+    first = {}
+    for track, t in ramp_windows:
+        first[track] = min(first.get(track, t), t)
+    on_ramp_history = [track for track, t in first.items()
+                       if small.tracks[track, t - h + 1, CH['ego_lateral']] < main_center - 1e-6]
+    assert on_ramp_history  # the first windows after a merge look back onto the ramp, as the predictor does
+
+
+def test_merged_cars_add_windows_without_changing_the_main_road_drivers_or_the_scaler(small):
+    from dataclasses import replace
+    authors = build_dataset(replace(small.config, merged_cars=False))
+    main_road = ~small.track_info['from_ramp']
+    assert not authors.track_info['from_ramp'].any() and main_road.sum() == len(authors.tracks)
+    np.testing.assert_array_equal(small.tracks[:len(authors.tracks)], authors.tracks)
+    np.testing.assert_array_equal(small.windows[main_road[small.windows[:, 0]]], authors.windows)
+    assert small.scaler == authors.scaler and len(small.windows) > len(authors.windows)
 
 
 def test_split_is_by_episode(small):
@@ -28,9 +57,10 @@ def test_split_is_by_episode(small):
     assert len(train) == 14  # 70 % of 20 episodes
 
 
-def test_scaler_comes_from_the_training_split_only(small):
-    train_only = fit_scaler(small.tracks, small.windows[small.split], 300.0, small.config)
-    everything = fit_scaler(small.tracks, small.windows, 300.0, small.config)
+def test_scaler_comes_from_the_main_road_drivers_of_the_training_split_only(small):
+    main_road = ~small.track_info['from_ramp'][small.windows[:, 0]]
+    train_only = fit_scaler(small.tracks, small.windows[small.split & main_road], 300.0, small.config)
+    everything = fit_scaler(small.tracks, small.windows[main_road], 300.0, small.config)
     assert small.scaler.feature_mean == train_only.feature_mean
     assert small.scaler.feature_mean != everything.feature_mean
 
@@ -69,6 +99,19 @@ def test_round_trip_keeps_windows_scaler_and_metadata(small, tmp_path):
     assert back.sim_config == small.sim_config and back.meta['seed'] == 3
 
 
+def test_a_file_written_before_the_merged_cars_reads_as_main_road_drivers_only(small, tmp_path):
+    import zipfile
+    path = small.save(tmp_path / 'd.npz')
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays['meta']))
+    del meta['config']['merged_cars']
+    arrays['meta'] = np.array(json.dumps(meta))
+    old = tmp_path / 'old.npz'
+    np.savez(old, **arrays)
+    assert zipfile.is_zipfile(old) and Dataset.load(old).config.merged_cars is False
+
+
 def test_loading_refuses_other_formats(small, tmp_path):
     bad = tmp_path / 'other.npz'
     np.savez(bad, meta=np.array(json.dumps({'format': 'something/9'})))
@@ -87,7 +130,8 @@ def test_live_state_channels_equal_the_logged_track_channels():
     from nidm_ros.sim import find_neighbours, SimConfig, simulate, spawn, step
     config = SimConfig()
     log = simulate(config, seed=4, episodes=3, steps=60)
-    tracks, info = episode_tracks(log, config)
+    tracks, info = episode_tracks(log, config, ramp_cars=True)  # the on-ramp cars' rows too: a merged car's history
+    assert info['from_ramp'].sum() == 3
     state, drivers = spawn(config, seed=4, episodes=range(3))
     prev = np.zeros(state.position.shape)
     for t in range(59):

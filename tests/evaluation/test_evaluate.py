@@ -52,7 +52,7 @@ def test_per_seed_numbers_sit_beside_the_pooled_ones(results):
 
 def test_the_service_protocol_is_scored_before_and_after_the_merge(results):
     service = results['groups']['service/default']['models']['nidm']
-    assert set(service['subsets']) == {'merge_pending', 'after_merge'}
+    assert set(service['subsets']) == {'merge_pending', 'after_merge', 'merged_car'}
     assert service['pooled']['times_s'] == [1.0, 3.0, 5.0]  # its horizon is 5 s
     assert 'nidm_vs_cvae' in results['groups']['service/default']['comparisons']
 
