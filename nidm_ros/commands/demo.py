@@ -14,7 +14,7 @@ Examples
   nidm demo
   nidm demo --episodes 5 --rate 20 --model cvae
   nidm demo --world sumo                                          # SUMO's traffic, the same pipeline
-  nidm demo --bag recordings/sample --episodes 3 --samples 10     # regenerate the sample recording
+  nidm demo --bag recordings/sample --episodes 2 --samples 5 --rate 5   # regenerate the sample recording
 
 """
 
