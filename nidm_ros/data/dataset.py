@@ -205,6 +205,8 @@ class Dataset:
                                                          'sumo_config') if k in meta})
         except (KeyError, TypeError, ConfigError) as error:
             raise DatasetError(f'{path}: incomplete dataset ({type(error).__name__}: {error})') from None
+        if 'from_ramp' not in dataset.track_info:  # written before the merged cars: main-road drivers only
+            dataset.track_info['from_ramp'] = np.zeros(len(dataset.tracks), bool)
         problem = dataset.problem()
         if problem:
             raise DatasetError(f'{path}: {problem}; rebuild it with `nidm dataset`')

@@ -107,9 +107,12 @@ def test_a_file_written_before_the_merged_cars_reads_as_main_road_drivers_only(s
     meta = json.loads(str(arrays['meta']))
     del meta['config']['merged_cars']
     arrays['meta'] = np.array(json.dumps(meta))
+    del arrays['info_from_ramp']
     old = tmp_path / 'old.npz'
     np.savez(old, **arrays)
-    assert zipfile.is_zipfile(old) and Dataset.load(old).config.merged_cars is False
+    back = Dataset.load(old)
+    assert zipfile.is_zipfile(old) and back.config.merged_cars is False
+    assert back.track_info['from_ramp'].shape == (len(back.tracks),) and not back.track_info['from_ramp'].any()
 
 
 def test_loading_refuses_other_formats(small, tmp_path):
