@@ -51,3 +51,18 @@ def test_the_summary_streams_in_batches_and_equals_one_batch(monkeypatch, capsys
     assert main(['simulate', '--episodes', '10', '--steps', '30', '--json']) == 0
     assert json.loads(capsys.readouterr().out) == batched
     assert [row['episode'] for row in batched] == list(range(10))
+
+
+def test_dataset_merged_cars_flag_takes_true_or_false_and_nothing_else(tmp_path, capsys):
+    from nidm_ros.data.dataset import Dataset
+    sizes = {}
+    for value in ('true', 'false'):
+        out = tmp_path / f'{value}.npz'
+        assert main(['dataset', '--episodes', '6', '--seed', '1', '--merged-cars', value, '--out', str(out)]) == 0
+        dataset = Dataset.load(out)
+        assert dataset.config.merged_cars is (value == 'true')
+        sizes[value] = (len(dataset.windows), int(dataset.track_info['from_ramp'].sum()))
+    assert sizes['true'][0] > sizes['false'][0] and sizes['true'][1] == 6 and sizes['false'][1] == 0
+    with pytest.raises(SystemExit) as stop:
+        main(['dataset', '--merged-cars', 'maybe', '--out', str(tmp_path / 'x.npz')])
+    assert stop.value.code == 2 and "expected true or false, got 'maybe'" in capsys.readouterr().err
