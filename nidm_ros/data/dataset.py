@@ -21,7 +21,7 @@ import os
 from pathlib import Path
 import secrets
 import time
-from typing import Any
+from typing import Any, ClassVar
 import zipfile
 
 import numpy as np
@@ -77,8 +77,9 @@ class DatasetConfig(Validated):
     predictor sees). False: main-road drivers only, the authors' data (and every file written
     before the field existed)."""
 
-    FIELDS_BEFORE_THEY_EXISTED = {'merged_cars': False}
-    """What a dataset record written before a field existed meant by leaving it out."""
+    FIELDS_BEFORE_THEY_EXISTED: ClassVar[dict[str, Any]] = {'merged_cars': False}
+    """What a dataset record written before a field existed meant by leaving it out (the convention
+    of the model configurations too: `checkpoint.load_checkpoint`)."""
 
     @classmethod
     def from_record(cls, record: dict[str, Any]) -> 'DatasetConfig':

@@ -191,16 +191,15 @@ def run_service_protocol(policy, scaler, model_config: SimConfig, history_steps:
     pairs = np.stack([out['episode'], out['vehicle']], axis=1)
     _, driver = np.unique(pairs, axis=0, return_inverse=True)
     thetas = out['theta']
-    true_parameters = np.stack(
-        [getattr(truth.drivers, name)[np.searchsorted(truth.episode_index, out['episode']), out['vehicle']]
-         for name in IDM_PARAMETERS], axis=1)
+    rows = np.searchsorted(truth.episode_index, out['episode']), out['vehicle']  # each prediction's (episode, vehicle)
+    true_parameters = np.stack([getattr(truth.drivers, name)[rows] for name in IDM_PARAMETERS], axis=1)
     return ServiceRollouts(
         position=np.stack(out['position']), speed=np.stack(out['speed']),
         true_position=np.stack(out['true_position']), true_speed=np.stack(out['true_speed']),
         driver=driver.reshape(-1).astype(np.int64), episode=np.asarray(out['episode'], np.int64),
         vehicle=np.asarray(out['vehicle'], np.int64), step=np.asarray(out['step'], np.int64),
         merge_pending=np.asarray(out['merge_pending'], bool),
-        from_ramp=truth.drivers.starts_on_ramp[np.searchsorted(truth.episode_index, out['episode']), out['vehicle']],
+        from_ramp=truth.drivers.starts_on_ramp[rows],
         collision=np.stack(out['collision']),
         idm_parameters=None if thetas[0] is None else np.stack(thetas), true_parameters=true_parameters, dt=dt)
 

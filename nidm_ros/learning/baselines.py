@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import cast, NamedTuple
+from typing import Any, cast, ClassVar, NamedTuple
 
 import numpy as np
 import torch
@@ -80,6 +80,10 @@ class LSTMConfig:
     """'carried': the LSTM's state runs on through the rollout, one cell step per step, and training
     scores every action of the window (history and future); 'window': the authors' sliding window,
     re-encoded at every step, trained on a^t only."""
+
+    FIELDS_BEFORE_THEY_EXISTED: ClassVar[dict[str, Any]] = {'memory': 'window'}
+    """What a checkpoint written before a field existed meant by leaving it out: the LSTM re-encoded
+    its window before it carried its state."""
 
     def __post_init__(self) -> None:
         if self.memory not in LSTM_MEMORIES:

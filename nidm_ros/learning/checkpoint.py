@@ -39,9 +39,6 @@ from nidm_ros.sim.config import ConfigError, SimConfig
 CHECKPOINT_FORMAT = 'nidm_ros.checkpoint/1'
 DIGEST_KEY = 'digest'
 """The payload key of the content digest ('sha256:<hex>')."""
-FIELDS_BEFORE_THEY_EXISTED = {'lstm': {'memory': 'window'}}
-"""Per model, the value a configuration field had in the checkpoints written before the field
-existed (its default since then differs): the LSTM re-encoded its window before it carried its state."""
 
 
 class CheckpointError(InputError):
@@ -257,8 +254,10 @@ def load_checkpoint(path: str | Path) -> tuple[DriverPolicy, CheckpointInfo]:
     payload = read_checkpoint(path)
     name = payload['model']
     try:
-        stored = {**FIELDS_BEFORE_THEY_EXISTED.get(name, {}), **payload['model_config']}
-        model_config = config_from_dict(model_classes(name)[1], stored)
+        config_class = model_classes(name)[1]
+        # a field whose default changed after it was added reads as what older checkpoints meant by leaving it out
+        stored = {**getattr(config_class, 'FIELDS_BEFORE_THEY_EXISTED', {}), **payload['model_config']}
+        model_config = config_from_dict(config_class, stored)
         scaler = Scaler(**payload['scaler'])
         sim_config = SimConfig.from_dict(payload['sim_config'])
         policy = build_policy(name, model_config, scaler)
