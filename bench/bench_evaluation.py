@@ -1,7 +1,7 @@
 """
 Wall time of the closed-loop evaluation: 2100 rollouts per model, and of a whole `nidm evaluate`.
 
-Run: .venv/bin/python bench/bench_evaluation.py [--models nidm cvae ...] [--full] [--json PATH]
+Run: .venv/bin/python bench/bench_evaluation.py [--models nidm cvae ...] [--full] [--profile] [--json PATH]
 
 Times `run_closed_loop` over the paper's protocol (210 drivers × 10 traces, 100 steps, every
 trace and driver of the model in one batch, on one thread) for each model on the path the
@@ -9,13 +9,15 @@ evaluation uses (compiled where the model exports its step, except a baseline ab
 joint.DENSE_COMPILED_MAX_ROWS rows: bench/bench_gemm.py), and as the baseline in the same run
 its `act` in torch at every step. Target (issue 11): ≤ 1 s for every model's 2100 rollouts.
 With `--full` it also times the whole default `nidm evaluate` into runs/bench/eval (target: under
-10 minutes on this 2-core machine).
+10 minutes on this 2-core machine). With `--profile` it prints, per model, where one more run on
+the evaluation's path spends its time (cProfile, the functions with the most time of their own).
 """
 
 from __future__ import annotations
 
 import argparse
 from dataclasses import replace
+from pathlib import Path
 import subprocess
 import sys
 import time
@@ -55,10 +57,28 @@ def timed(policy, info, protocol, episodes, compiled: bool, paths: set[str] | No
         closed_loop.joint_rollout = original
 
 
+def profile(policy, info, protocol, episodes, top: int = 6) -> None:
+    """Print the functions with the most time of their own in one run of the protocol, as shares of the run."""
+    import cProfile
+    import pstats
+    profiler = cProfile.Profile()
+    profiler.enable()
+    run_closed_loop(policy, info.scaler, info.sim_config, protocol, episodes)
+    profiler.disable()
+    stats = pstats.Stats(profiler)
+    rows = sorted(stats.stats.items(), key=lambda item: -item[1][2])[:top]  # (file, line, name) -> (.., tottime, ..)
+    total = stats.total_tt
+    for (file, line, name), (_, calls, own, _, _) in rows:
+        where = name if file == '~' else f'{Path(file).name}:{line}({name})'
+        print(f'{"":>12}{own:6.2f} s ({own / total:4.0%} of {total:.2f} s) in {calls:5d} calls of {where}')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--models', nargs='+', default=list(MODELS))
     parser.add_argument('--full', action='store_true', help='also time the whole default `nidm evaluate`')
+    parser.add_argument('--profile', action='store_true',
+                        help="also print where each model's run spends its time (cProfile)")
     parser.add_argument('--json', help='write the figures to this file')
     args = parser.parse_args()
     from nidm_ros.threads import limit_threads
@@ -84,6 +104,8 @@ def main() -> None:
         print(f'{model:>10}: {figures["rollouts"]} rollouts in {fast:6.2f} s on the {path} path (target ≤ '
               f'{TARGET_S:g} s: {"met" if fast <= TARGET_S else "MISSED"}); act path {slow:6.2f} s '
               f'({fast / slow:.2f}x)')
+        if args.profile:
+            profile(policy, info, protocol, episodes)
     if args.full:
         started = time.perf_counter()
         subprocess.run([sys.executable, '-m', 'nidm_ros.cli', 'evaluate', '--out', 'runs/bench/eval/results.md'],
