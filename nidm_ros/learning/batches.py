@@ -107,6 +107,15 @@ class WindowData:
         step = self.tracks[track, start]  # (B, C) raw channels at t
         return (step[:, CH['merger_exists']] > 0.5) & (step[:, CH['merger_position']] > step[:, CH['ego_position']])
 
+    def from_ramp(self, index: torch.Tensor) -> torch.Tensor:
+        """(B,) whether each window is an on-ramp car's, after its merge (`DatasetConfig.merged_cars`)."""
+        return self._track_from_ramp[self.windows[index, 0]]
+
+    @functools.cached_property
+    def _track_from_ramp(self) -> torch.Tensor:
+        """(tracks,) whether each track is an on-ramp car's."""
+        return torch.from_numpy(np.asarray(self.dataset.track_info['from_ramp'], bool))
+
     @functools.cached_property
     def leader_tracks(self) -> torch.Tensor:
         """

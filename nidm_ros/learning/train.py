@@ -89,6 +89,9 @@ class TrainConfig(Validated):
     windows in which it can yield) this many times as often; it multiplies `early_window_weight`. Both
     weigh windows by what the model sees before the prediction starts, never by their future, so the
     learned distribution of the future given the history stays the data's."""
+    merged_car_window_weight: float = 1.0
+    """Draw the windows of the on-ramp cars after their merge (`DatasetConfig.merged_cars`) this many
+    times as often as a main-road driver's (below 1: less often); it multiplies the other two weights."""
     init: str = ''
     """Start from this checkpoint's weights instead of random ones (fine-tuning; '' trains from scratch).
     It must hold the same model, with the same configuration, trained on data with the same scaler."""
@@ -106,8 +109,8 @@ class TrainConfig(Validated):
             raise ConfigError('train: calibration_holdout must be in [0, 1)')
         if not self.early_window_weight > 0 or self.early_window_steps < 0:
             raise ConfigError('train: early_window_weight must be > 0 and early_window_steps >= 0')
-        if not self.merger_window_weight > 0:
-            raise ConfigError('train: merger_window_weight must be > 0')
+        if not self.merger_window_weight > 0 or not self.merged_car_window_weight > 0:
+            raise ConfigError('train: merger_window_weight and merged_car_window_weight must be > 0')
         if not isinstance(self.rollout_loss, RolloutLossConfig):
             raise ConfigError('train: rollout_loss must be a RolloutLossConfig')
         return self
@@ -306,15 +309,18 @@ class _Step:
 
 
 def _epoch_order(data: WindowData, config: TrainConfig, epoch: int) -> torch.Tensor:
-    """(n_train,) positions in data.train_index in the order an epoch draws them (early and merger windows weighted)."""
+    """(n_train,) positions in data.train_index in the order an epoch draws them (early, merger and merged-car
+    windows weighted)."""
     generator = torch.Generator().manual_seed(config.seed * 1000 + epoch)
     n_train = len(data.train_index)
-    if config.early_window_weight == 1.0 and config.merger_window_weight == 1.0:
+    if config.early_window_weight == config.merger_window_weight == config.merged_car_window_weight == 1.0:
         return torch.randperm(n_train, generator=generator)
     early = data.starts_early(data.train_index, config.early_window_steps)  # (n_train,)
     merger = data.merger_ahead(data.train_index)  # (n_train,)
+    merged_car = data.from_ramp(data.train_index)  # (n_train,)
     weights = (torch.where(early, config.early_window_weight, 1.0)
-               * torch.where(merger, config.merger_window_weight, 1.0)).double()
+               * torch.where(merger, config.merger_window_weight, 1.0)
+               * torch.where(merged_car, config.merged_car_window_weight, 1.0)).double()
     return torch.multinomial(weights, n_train, replacement=True, generator=generator)
 
 

@@ -272,3 +272,17 @@ def test_windows_with_a_merger_ahead_are_drawn_as_often_as_their_weight_says(dat
     assert 2.6 < per_window[ahead].mean() / per_window[~ahead].mean() < 3.4
     with pytest.raises(ConfigError, match='merger_window_weight'):
         TrainConfig(merger_window_weight=-1.0).validate()
+
+
+def test_merged_cars_windows_are_drawn_as_often_as_their_weight_says(data):
+    from nidm_ros.learning.train import _epoch_order
+    tracks = data.windows[data.train_index, 0].numpy()
+    merged_car = torch.from_numpy(data.dataset.track_info['from_ramp'][tracks])  # (n_train,)
+    assert torch.equal(data.from_ramp(data.train_index), merged_car)
+    assert 0 < merged_car.sum() < len(merged_car)
+    config = TrainConfig(merged_car_window_weight=0.25)
+    drawn = torch.cat([_epoch_order(data, config, epoch) for epoch in range(1, 41)])
+    per_window = torch.bincount(drawn, minlength=len(merged_car)).double()
+    assert 0.18 < per_window[merged_car].mean() / per_window[~merged_car].mean() < 0.32
+    with pytest.raises(ConfigError, match='merged_car_window_weight'):
+        TrainConfig(merged_car_window_weight=0.0).validate()
