@@ -309,8 +309,7 @@ class _Step:
 
 
 def _epoch_order(data: WindowData, config: TrainConfig, epoch: int) -> torch.Tensor:
-    """(n_train,) positions in data.train_index in the order an epoch draws them (early, merger and merged-car
-    windows weighted)."""
+    """(n_train,) positions in data.train_index in the order an epoch draws them (every weight applied)."""
     generator = torch.Generator().manual_seed(config.seed * 1000 + epoch)
     n_train = len(data.train_index)
     if config.early_window_weight == config.merger_window_weight == config.merged_car_window_weight == 1.0:
