@@ -243,46 +243,40 @@ def test_train_command_fine_tunes_with_the_checkpoints_configuration_and_refuses
     assert not (tmp_path / 'x.pt').exists() and len(err.strip().splitlines()) == 3
 
 
+def _drawn_ratio(data, config: TrainConfig, chosen: torch.Tensor, epochs: int) -> float:
+    """How many times as often, on average over `epochs` epochs, a chosen training window is drawn as another."""
+    from nidm_ros.learning.train import _epoch_order
+    assert 0 < chosen.sum() < len(chosen)
+    drawn = torch.cat([_epoch_order(data, config, epoch) for epoch in range(1, epochs + 1)])
+    per_window = torch.bincount(drawn, minlength=len(chosen)).double()  # draws of each window
+    return float(per_window[chosen].mean() / per_window[~chosen].mean())
+
+
 def test_early_windows_are_drawn_as_often_as_their_weight_says(data):
     from nidm_ros.learning.train import _epoch_order
     plain = _epoch_order(data, TrainConfig(), 1)
     assert torch.equal(plain.sort().values, torch.arange(len(data.train_index)))  # each window once
-    config = TrainConfig(early_window_weight=4.0, early_window_steps=10)
-    drawn = torch.cat([_epoch_order(data, config, epoch) for epoch in range(1, 21)])
     early = data.windows[data.train_index, 1] <= data.history_steps - 1 + 10  # (n_train,)
-    assert 0 < early.sum() < len(early)
-    per_window = torch.bincount(drawn, minlength=len(early)).double()  # draws of each window
-    ratio = per_window[early].mean() / per_window[~early].mean()
-    assert 3.5 < ratio < 4.5
+    assert 3.5 < _drawn_ratio(data, TrainConfig(early_window_weight=4.0, early_window_steps=10), early, 20) < 4.5
     with pytest.raises(ConfigError, match='early_window_weight'):
         TrainConfig(early_window_weight=0.0).validate()
 
 
 def test_windows_with_a_merger_ahead_are_drawn_as_often_as_their_weight_says(data):
     from nidm_ros.data.features import CH
-    from nidm_ros.learning.train import _epoch_order
     channels = data.tracks[data.windows[data.train_index, 0], data.windows[data.train_index, 1]]  # (n_train, C) at t
     ahead = (channels[:, CH['merger_exists']] > 0.5) & (channels[:, CH['merger_position']]
                                                         > channels[:, CH['ego_position']])
     assert torch.equal(data.merger_ahead(data.train_index), ahead)
-    assert 0 < ahead.sum() < len(ahead)
-    config = TrainConfig(merger_window_weight=3.0)
-    drawn = torch.cat([_epoch_order(data, config, epoch) for epoch in range(1, 21)])
-    per_window = torch.bincount(drawn, minlength=len(ahead)).double()
-    assert 2.6 < per_window[ahead].mean() / per_window[~ahead].mean() < 3.4
+    assert 2.6 < _drawn_ratio(data, TrainConfig(merger_window_weight=3.0), ahead, 20) < 3.4
     with pytest.raises(ConfigError, match='merger_window_weight'):
         TrainConfig(merger_window_weight=-1.0).validate()
 
 
 def test_merged_cars_windows_are_drawn_as_often_as_their_weight_says(data):
-    from nidm_ros.learning.train import _epoch_order
     tracks = data.windows[data.train_index, 0].numpy()
     merged_car = torch.from_numpy(data.dataset.track_info['from_ramp'][tracks])  # (n_train,)
     assert torch.equal(data.from_ramp(data.train_index), merged_car)
-    assert 0 < merged_car.sum() < len(merged_car)
-    config = TrainConfig(merged_car_window_weight=0.25)
-    drawn = torch.cat([_epoch_order(data, config, epoch) for epoch in range(1, 41)])
-    per_window = torch.bincount(drawn, minlength=len(merged_car)).double()
-    assert 0.18 < per_window[merged_car].mean() / per_window[~merged_car].mean() < 0.32
+    assert 0.18 < _drawn_ratio(data, TrainConfig(merged_car_window_weight=0.25), merged_car, 40) < 0.32
     with pytest.raises(ConfigError, match='merged_car_window_weight'):
         TrainConfig(merged_car_window_weight=0.0).validate()
