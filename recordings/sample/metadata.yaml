@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 8027711825
+    nanoseconds: 8008571157
   starting_time:
-    nanoseconds_since_epoch: 1798101541371875449
+    nanoseconds_since_epoch: 1798112585063649066
   message_count: 1200
   topics_with_message_count:
   - topic_metadata:
@@ -102,9 +102,9 @@ rosbag2_bagfile_information:
   files:
   - path: sample_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1798101541371875449
+      nanoseconds_since_epoch: 1798112585063649066
     duration:
-      nanoseconds: 8027711825
+      nanoseconds: 8008571157
     message_count: 1200
   custom_data:
     recorded_by: nidm_ros evaluator
