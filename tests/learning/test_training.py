@@ -280,3 +280,11 @@ def test_merged_cars_windows_are_drawn_as_often_as_their_weight_says(data):
     assert 0.18 < _drawn_ratio(data, TrainConfig(merged_car_window_weight=0.25), merged_car, 40) < 0.32
     with pytest.raises(ConfigError, match='merged_car_window_weight'):
         TrainConfig(merged_car_window_weight=0.0).validate()
+
+
+def test_a_training_record_from_before_the_merged_car_weight_reads_as_weight_one():
+    import dataclasses
+    record = dataclasses.asdict(TrainConfig(merged_car_window_weight=5.0))
+    assert TrainConfig.of_mapping(record).merged_car_window_weight == 5.0
+    del record['merged_car_window_weight']  # as models/cvae.pt's train_config, written before the field
+    assert TrainConfig.of_mapping(record).merged_car_window_weight == 1.0
