@@ -86,7 +86,7 @@ class TrainConfig(Validated):
     """What `early_window_weight` counts as early: starts up to this many steps after the first one."""
     merger_window_weight: float = 1.0
     """Draw the training windows whose driver has a merger ahead at the prediction start (the only
-    windows in which it can yield) this many times as often; it multiplies `early_window_weight`. Both
+    windows in which it can yield) this many times as often; it multiplies `early_window_weight`. All the weights
     weigh windows by what the model sees before the prediction starts, never by their future, so the
     learned distribution of the future given the history stays the data's."""
     merged_car_window_weight: float = 1.0
