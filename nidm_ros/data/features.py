@@ -68,10 +68,10 @@ def scene_features(channels: Any, fill: Any, ramp_end: float, xp: Any = np) -> A
     :param xp: the array module, numpy or torch.
     :return: (..., 13) features, unscaled.
     """
-    c = channels
+    columns = list(xp.moveaxis(channels, -1, 0))  # C arrays (...,): one view op (and one backward) for all
 
     def ch(name):
-        return c[..., CH[name]]
+        return columns[CH[name]]
 
     ego_v, lead_v, m_v = ch('ego_speed'), ch('leader_speed'), ch('merger_speed')
     has_leader, has_merger = ch('leader_exists') > 0.5, ch('merger_exists') > 0.5
@@ -86,9 +86,9 @@ def scene_features(channels: Any, fill: Any, ramp_end: float, xp: Any = np) -> A
     out = []
     for i, value in enumerate(raw):
         if i in LEADER_FEATURES:
-            value = xp.where(has_leader, value, fill[i] + 0.0 * value)
+            value = xp.where(has_leader, value, fill[i])
         elif i in MERGER_FEATURES:
-            value = xp.where(has_merger, value, fill[i] + 0.0 * value)
+            value = xp.where(has_merger, value, fill[i])
         out.append(value)
     return xp.stack(out, -1)
 

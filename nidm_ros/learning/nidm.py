@@ -388,23 +388,23 @@ class NIDM(LatentRolloutPolicy):
                          attention_context=self.attention.context(latent, h_x), merger_offset=offset)
 
     def act(self, state: NIDMState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, NIDMState]:
-        c = channels
-        ego_x, ego_v, ego_half = c[:, CH['ego_position']], c[:, CH['ego_speed']], 0.5 * c[:, CH['ego_length']]
-        has_leader = c[:, CH['leader_exists']] > 0.5
-        has_merger = c[:, CH['merger_exists']] > 0.5
-        merger_x = c[:, CH['merger_position']]
+        c = channels.unbind(-1)  # C columns (N,): one op and one backward, where a select per channel has one each
+        ego_x, ego_v, ego_half = c[CH['ego_position']], c[CH['ego_speed']], 0.5 * c[CH['ego_length']]
+        has_leader = c[CH['leader_exists']] > 0.5
+        has_merger = c[CH['merger_exists']] > 0.5
+        merger_x = c[CH['merger_position']]
         gap = torch.stack([  # (N, 2) bumper-to-bumper gaps to (leader, merger); inf: free road
-            torch.where(has_leader, c[:, CH['leader_position']] - ego_x - ego_half - 0.5 * c[:, CH['leader_length']],
+            torch.where(has_leader, c[CH['leader_position']] - ego_x - ego_half - 0.5 * c[CH['leader_length']],
                         torch.inf),
-            torch.where(has_merger, merger_x - ego_x - ego_half - 0.5 * c[:, CH['merger_length']], torch.inf),
+            torch.where(has_merger, merger_x - ego_x - ego_half - 0.5 * c[CH['merger_length']], torch.inf),
         ], -1)
         approach = torch.stack([  # (N, 2) Δv = v_e − v_target, 0 without a target
-            torch.where(has_leader, ego_v - c[:, CH['leader_speed']], 0.0),
-            torch.where(has_merger, ego_v - c[:, CH['merger_speed']], 0.0),
+            torch.where(has_leader, ego_v - c[CH['leader_speed']], 0.0),
+            torch.where(has_merger, ego_v - c[CH['merger_speed']], 0.0),
         ], -1)
-        theta = state.parameters[:, :, None]  # (N, 5, 1), broadcast over the two targets
-        accel = idm_acceleration(ego_v[:, None], gap, approach, theta[:, 0], theta[:, 1], theta[:, 2],
-                                 theta[:, 3], theta[:, 4], self.config.accel_clip)  # (N, 2)
+        v_des, t_des, d_min, a_max, b_max = (p[:, None] for p in state.parameters.unbind(-1))  # 5 × (N, 1)
+        accel = idm_acceleration(ego_v[:, None], gap, approach, v_des, t_des, d_min, a_max, b_max,
+                                 self.config.accel_clip)  # (N, 2), θ broadcast over the two targets
         followable = has_merger & (merger_x > ego_x) if self.config.mask_merger_behind else has_merger
         logits = self.attention(state.attention_context, features)  # (N, 2)
         merger = (logits[:, 1] + state.merger_offset).masked_fill(~followable, -torch.inf)

@@ -63,7 +63,8 @@ class TrainConfig(Validated):
     seed: int = 2021
     """Seed of the initial weights, the shuffling and the latent draws."""
     threads: int = 1
-    """torch threads per process; 1 is fastest on a few shared cores (OpenMP barriers stall under load)."""
+    """torch threads per process. 1 suits cores shared with other jobs (OpenMP barriers stall under load);
+    on idle cores more pay (bench/bench_training.py measures 1 and 2). The shipped NIDM's recipe uses 2."""
     val_batch_size: int = 2048
     """Windows per validation batch."""
     prior_val_windows: int = 8192
