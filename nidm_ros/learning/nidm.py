@@ -408,9 +408,10 @@ class NIDM(LatentRolloutPolicy):
         followable = has_merger & (merger_x > ego_x) if self.config.mask_merger_behind else has_merger
         logits = self.attention(state.attention_context, features)  # (N, 2)
         merger = (logits[:, 1] + state.merger_offset).masked_fill(~followable, -torch.inf)
-        logits = torch.stack([logits[:, 0], merger], -1)
-        attention = torch.softmax(logits, dim=-1)  # (N, 2), exactly (1, 0) where masked
-        return Action(accel=(attention * accel).sum(-1), attention=attention), state
+        # the softmax over (leader, merger) is the logistic of the logits' difference: exactly 0 where masked
+        w_merger = torch.sigmoid(merger - logits[:, 0])  # (N,)
+        attention = torch.stack([1.0 - w_merger, w_merger], -1)  # (N, 2), exactly (1, 0) where masked
+        return Action(accel=torch.lerp(accel[:, 0], accel[:, 1], w_merger), attention=attention), state
 
     def idm_parameters(self, state: NIDMState) -> torch.Tensor:
         return state.parameters

@@ -62,7 +62,7 @@ def observable(channels: torch.Tensor) -> torch.Tensor:
     return channels * keep
 
 
-_EGO_INDEX = [CH[name] for name in EGO_STATE_CHANNELS]
+_EGO_INDEX = torch.tensor([CH[name] for name in EGO_STATE_CHANNELS])
 
 
 def with_ego_state(channels: torch.Tensor, position: torch.Tensor, speed: torch.Tensor,
@@ -77,7 +77,7 @@ def with_ego_state(channels: torch.Tensor, position: torch.Tensor, speed: torch.
     :return: (N, C) channels with those three replaced.
     """
     values = torch.stack([position, speed, prev_accel], -1)  # (N, 3)
-    index = torch.tensor(_EGO_INDEX, device=channels.device).expand(len(channels), -1)
+    index = _EGO_INDEX.to(channels.device).expand(len(channels), -1)
     return channels.scatter(-1, index, values)
 
 
