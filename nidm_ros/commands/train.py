@@ -7,10 +7,13 @@ linear KL warm-up. MLP, LSTM and Latent-MLP learn one-step action likelihoods. V
 after every epoch; the checkpoint with the lowest validation loss is kept. Next to the
 checkpoint go <name>_loss.csv (per epoch), <name>_steps.csv (per step) and <name>_loss.png.
 
-Runs on more processes with torchrun (gloo; one node, loopback only by default):
+Runs on more processes with torchrun (gloo; one node):
   GLOO_SOCKET_IFNAME=lo torchrun --nproc-per-node 2 --master-addr 127.0.0.1 --master-port 29500 \
       -m nidm_ros.cli train --model nidm ...
 --batch-size is the global batch, split over the processes (each takes its share of every batch).
+gloo's sockets stay on loopback, but torchrun's own rendezvous store (torch's TCPStore) listens on
+every interface of the port it is given: where only loopback may be used, train one process on
+more threads (--threads 2) instead.
 
 Examples
 --------
