@@ -64,7 +64,7 @@ class TrainConfig(Validated):
     """Seed of the initial weights, the shuffling and the latent draws."""
     threads: int = 1
     """torch threads per process. 1 suits cores shared with other jobs (OpenMP barriers stall under load);
-    on idle cores more pay (bench/bench_training.py measures 1 and 2). The shipped NIDM's recipe uses 2."""
+    on idle cores more pay (bench/bench_training.py measures 1 and 2; models/README.md times NIDM's recipe on 2)."""
     val_batch_size: int = 2048
     """Windows per validation batch."""
     prior_val_windows: int = 8192
