@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 import zipfile
 
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from nidm_ros import __version__
@@ -165,8 +166,9 @@ class Dataset:
         try:
             arrays = {'meta': np.array(json.dumps(meta)), 'tracks': self.tracks, 'windows': self.windows,
                       'split': self.split, **{f'info_{k}': v for k, v in self.track_info.items()}}
-            # np.savez_compressed's zip at deflate level 1: half the time of its level 6, no bigger file
-            with open(tmp, 'xb') as handle, zipfile.ZipFile(handle, 'w', zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
+            # np.savez's uncompressed zip: about 4x the bytes of deflate at level 1 (49 MB for the default
+            # dataset), written in a seventh of the time and read in half
+            with open(tmp, 'xb') as handle, zipfile.ZipFile(handle, 'w', zipfile.ZIP_STORED) as zf:
                 for name, values in arrays.items():
                     with zf.open(f'{name}.npy', 'w', force_zip64=True) as member:
                         np.lib.format.write_array(member, np.asanyarray(values), allow_pickle=False)
@@ -254,19 +256,24 @@ def find_windows(tracks: NDArray[np.float32], has_leader: NDArray[np.bool_], con
     starts = np.arange(h, n_steps - f)  # t − h + 1 ≥ 1, so a^{t−1} exists in every history row
     if len(starts) == 0:
         raise ConfigError(f'episodes of {n_steps} steps are too short for {h} + {f} step windows')
-    span = np.arange(-h + 1, f + 1)  # rows of one window, the last one for x^{t+F}
-    rows = starts[:, None] + span[None, :]  # (n_starts, h + f)
-    leader_ok = has_leader[:, rows].all(axis=2)  # (n_tracks, n_starts)
+    leader_ok = _count_in_rows(has_leader, starts, -h + 1, f + 1) == h + f  # (n_tracks, n_starts): rows t−H+1 … t+F
     if from_ramp is not None and from_ramp.any():
         assert merged is not None, 'find_windows: an on-ramp track needs its merged rows'
-        after_merge = merged[:, starts] & has_leader[:, rows[:, h - 1:]].all(axis=2)  # (n_tracks, n_starts)
+        after_merge = merged[:, starts] & (_count_in_rows(has_leader, starts, 0, f + 1) == f + 1)  # rows t … t+F
         leader_ok = np.where(from_ramp[:, None], after_merge, leader_ok)
     active = np.abs(tracks[..., CH['ego_accel']]) > config.min_activity
-    history_active = active[:, rows[:, :h]].any(axis=2)
-    future_active = active[:, rows[:, h - 1:h - 1 + f]].any(axis=2)
+    history_active = _count_in_rows(active, starts, -h + 1, 1) > 0  # a^{t−H+1} … a^t
+    future_active = _count_in_rows(active, starts, 0, f) > 0  # a^t … a^{t+F−1}
     keep = leader_ok & history_active & future_active
     track, start = np.nonzero(keep)
     return np.stack([track, starts[start]], axis=1).astype(np.int64)
+
+
+def _count_in_rows(flags: NDArray[np.bool_], starts: NDArray[np.int64], first: int, end: int) -> NDArray[np.int64]:
+    """(n_tracks, n_starts) how many of the rows t+first … t+end−1 are flagged, for every t in starts (prefix sums)."""
+    counts = np.zeros((flags.shape[0], flags.shape[1] + 1), dtype=np.int64)
+    np.cumsum(flags, axis=1, out=counts[:, 1:])  # counts[:, k]: flagged rows before row k
+    return counts[:, starts + end] - counts[:, starts + first]
 
 
 def fit_scaler(tracks: NDArray[np.float32], windows: NDArray[np.int64], ramp_end: float,
@@ -277,26 +284,29 @@ def fit_scaler(tracks: NDArray[np.float32], windows: NDArray[np.int64], ramp_end
     np.add.at(edges, (windows[:, 0], windows[:, 1] - h + 1), 1)
     np.add.at(edges, (windows[:, 0], windows[:, 1] + f), -1)
     used = np.cumsum(edges, axis=1)[:, :-1] > 0  # (n_tracks, steps): the rows some window covers
-    rows = tracks[used].astype(np.float64)  # (n_rows, C)
+    # (n_rows, C): np.compress is the same selection as tracks[used], several times faster
+    rows = np.compress(used.reshape(-1), tracks.reshape(-1, tracks.shape[-1]), axis=0).astype(np.float64)
     raw = scene_features(rows, np.zeros(N_FEATURES), ramp_end)
     mean, std = np.zeros(N_FEATURES), np.ones(N_FEATURES)
-    for i in range(N_FEATURES):
-        if i in LEADER_FEATURES:
-            present = rows[:, CH['leader_exists']] > 0.5
-        elif i in MERGER_FEATURES:
-            present = rows[:, CH['merger_exists']] > 0.5
-        else:
-            present = np.ones(len(rows), dtype=bool)
-        values = raw[present, i] if present.any() else np.zeros(1)
-        mean[i] = values.mean()
-        if i < SCALED_FEATURES:
-            std[i] = max(values.std(), 1e-6)
+    # each feature's statistics over the rows where it is defined: the leader's and the merger's
+    # features where that vehicle exists, the others everywhere (one row selection per group)
+    groups = [(sorted(LEADER_FEATURES), rows[:, CH['leader_exists']] > 0.5),
+              (sorted(MERGER_FEATURES), rows[:, CH['merger_exists']] > 0.5),
+              ([i for i in range(N_FEATURES) if i not in LEADER_FEATURES and i not in MERGER_FEATURES], None)]
+    for members, present in groups:
+        selected = raw if present is None else raw[present]  # (n_present, N_FEATURES)
+        for i in members:
+            values = np.ascontiguousarray(selected[:, i]) if len(selected) else np.zeros(1)
+            mean[i] = values.mean()
+            if i < SCALED_FEATURES:
+                std[i] = max(values.std(), 1e-6)
     mean[SCALED_FEATURES:], std[SCALED_FEATURES:] = 0.0, 1.0
-    t = windows[:, 1]
-    future = t[:, None] + np.arange(f)[None, :]
-    accel = tracks[windows[:, 0][:, None], future, CH['ego_accel']].astype(np.float64)
-    position = tracks[windows[:, 0][:, None], np.concatenate([t[:, None], future + 1], axis=1),
-                      CH['ego_position']].astype(np.float64)
+    track, t = windows[:, 0], windows[:, 1]
+    # a window's future rows are consecutive: gathered as runs of a sliding view of each track's channel
+    accel_runs = sliding_window_view(np.ascontiguousarray(tracks[..., CH['ego_accel']]), f, axis=1)
+    position_runs = sliding_window_view(np.ascontiguousarray(tracks[..., CH['ego_position']]), f + 1, axis=1)
+    accel = accel_runs[track, t].astype(np.float64)  # (n_windows, F): a^t ... a^{t+F-1}
+    position = position_runs[track, t].astype(np.float64)  # (n_windows, F + 1): x^t ... x^{t+F}
     displacement = position[:, 1:] - position[:, :1]
     return Scaler(feature_mean=mean.tolist(), feature_std=std.tolist(), fill=mean.tolist(),
                   accel_mean=float(accel.mean()), accel_std=float(max(accel.std(), 1e-6)),

@@ -122,12 +122,13 @@ def episode_tracks(log: EpisodeLog, config: SimConfig,
 
     prev_accel = np.concatenate([np.zeros_like(log.accel[:, :1]), log.accel[:, :-1]], axis=1)
     length = np.broadcast_to(drivers.length[:, None, :], log.position.shape)
-    tracks = np.empty((len(episode), steps, len(TRACK_CHANNELS)), dtype=np.float32)  # (n_tracks, T, C)
+    # written channel by channel into contiguous blocks, then laid out as (n_tracks, T, C) in one copy
+    channels = np.empty((len(TRACK_CHANNELS), len(episode), steps), dtype=np.float32)  # (C, n_tracks, T)
 
     written = set()
 
     def put(name, values):
-        tracks[..., CH[name]] = values
+        channels[CH[name]] = values
         written.add(name)
 
     for role, index in (('leader', own(log.leader)), ('merger', own(log.merger))):
@@ -146,6 +147,7 @@ def episode_tracks(log: EpisodeLog, config: SimConfig,
         put(name, own(values))
     if written != set(TRACK_CHANNELS):  # np.empty: every channel must have been written
         raise RuntimeError(f'episode_tracks wrote no {sorted(set(TRACK_CHANNELS) - written)}')
+    tracks = np.ascontiguousarray(channels.transpose(1, 2, 0))  # (n_tracks, T, C)
     from_ramp = drivers.starts_on_ramp[episode, vehicle]  # (n_tracks,)
     info = {'episode': log.episode_index[episode], 'vehicle': vehicle,
             'has_leader': (log.leader[episode, :, vehicle] != NO_VEHICLE), 'from_ramp': from_ramp,

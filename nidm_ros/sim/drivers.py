@@ -14,14 +14,14 @@ over arrays of drivers, compiled from the same source.
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nidm_ros.sim.config import DRIVER_PARAMETERS, DriverConfig, IDM_PARAMETERS, SimConfig
-from nidm_ros.sim.idm import idm_acceleration
+from nidm_ros.sim.idm import idm_scalar
 
 BETA_SHAPE_FLOOR = 1e-3
 """Beta shapes φψ and φ(1−ψ) are floored here, so ψ = 0 or 1 still gives a valid draw."""
@@ -145,12 +145,20 @@ def sample_driver_parameters(rng: np.random.Generator, aggressiveness: NDArray[n
     alpha, beta = beta_shape_arrays(psi, config.precision)
     shape = (len(DRIVER_PARAMETERS),) + psi.shape
     # one call: numpy draws element by element in C order, the same stream as one call per parameter
-    psi_tilde = rng.beta(np.broadcast_to(alpha, shape), np.broadcast_to(beta, shape))  # (parameters, n)
-    params = {}
-    for k, name in enumerate(DRIVER_PARAMETERS):
-        rng_ = getattr(config, name)
-        params[name] = parameter_values(psi_tilde[k], rng_.timid, rng_.aggressive)
-    return params
+    psi_tilde = rng.beta(alpha, beta, size=shape)  # (parameters, n): the shapes broadcast over the parameters
+    timid, aggressive = _parameter_ranges(config)  # (parameters, 1) each
+    values = parameter_values(psi_tilde, timid, aggressive)  # (parameters, n), one call
+    return dict(zip(DRIVER_PARAMETERS, values))
+
+
+@lru_cache(maxsize=16)
+def _parameter_ranges(config: DriverConfig) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(parameters, 1) the timid and the aggressive end of every parameter, in DRIVER_PARAMETERS order."""
+    ranges = [getattr(config, name) for name in DRIVER_PARAMETERS]
+    timid = np.array([[r.timid] for r in ranges], dtype=np.float64)
+    aggressive = np.array([[r.aggressive] for r in ranges], dtype=np.float64)
+    timid.flags.writeable = aggressive.flags.writeable = False  # cached: shared by every call
+    return timid, aggressive
 
 
 def spawn_episode(rng: np.random.Generator, config: SimConfig) -> dict[str, NDArray]:
@@ -165,7 +173,8 @@ def spawn_episode(rng: np.random.Generator, config: SimConfig) -> dict[str, NDAr
     :return: per-vehicle arrays (n,) of position, speed, lane flags and every driver parameter.
     """
     sc, road = config.scenario, config.road
-    count = int(rng.choice(np.asarray(sc.vehicle_counts)))
+    # the draw of rng.choice(vehicle_counts), without its argument checks: the same number from the stream
+    count = int(sc.vehicle_counts[int(rng.integers(0, len(sc.vehicle_counts)))])
     n_ramp = sc.ramp_vehicles
     n_main = count - n_ramp
     psi = rng.uniform(config.drivers.aggressiveness_low, config.drivers.aggressiveness_high, count)
@@ -177,9 +186,12 @@ def spawn_episode(rng: np.random.Generator, config: SimConfig) -> dict[str, NDAr
     def draw_speed(k: int) -> float:
         return float(rng.uniform(sc.initial_speed_low, sc.initial_speed_low + sc.initial_speed_span * psi[k]))
 
+    theta = [[float(params[name][k]) for name in IDM_PARAMETERS] for k in range(count)]  # θ_IDM per vehicle
+
     def demand(k: int, lead_x: float, lead_v: float, x: float, v: float) -> float:
         gap = lead_x - x - 0.5 * (length[k] + sc.vehicle_length)
-        return float(idm_acceleration(v, gap, v - lead_v, **{n: params[n][k] for n in IDM_PARAMETERS}))
+        # the compiled scalar IDM called directly: a ufunc call costs ~20x more on Python floats
+        return idm_scalar(v, float(gap), v - lead_v, *theta[k])
 
     spacing = sc.lead_position / n_main
     for k in range(n_main):

@@ -40,6 +40,30 @@ def test_an_on_ramp_cars_windows_start_on_the_main_road_once_merged_with_a_leade
     assert on_ramp_history  # the first windows after a merge look back onto the ramp, as the predictor does
 
 
+def test_windows_are_exactly_the_starts_whose_rows_pass_every_rule():
+    """find_windows (prefix sums) keeps the (track, t) that a row-by-row reading of its rules keeps, and no other."""
+    from nidm_ros.data.dataset import find_windows
+    from nidm_ros.data.features import episode_tracks
+    from nidm_ros.sim import SimConfig, simulate
+    config, sim_config = DatasetConfig(episodes=12, seed=5), SimConfig()
+    tracks, info = episode_tracks(simulate(sim_config, config.seed, config.episodes), sim_config, ramp_cars=True)
+    leader, merged, from_ramp = info['has_leader'], info['merged'], info['from_ramp']
+    windows = find_windows(tracks, leader, config, from_ramp, merged)
+    h, f = config.history_steps, config.future_steps
+    expected = set()
+    for track in range(len(tracks)):
+        active = np.abs(tracks[track, :, CH['ego_accel']]) > config.min_activity
+        for t in range(h, tracks.shape[1] - f):
+            if from_ramp[track]:
+                leader_ok = merged[track, t] and leader[track, t:t + f + 1].all()
+            else:
+                leader_ok = leader[track, t - h + 1:t + f + 1].all()
+            if leader_ok and active[t - h + 1:t + 1].any() and active[t:t + f].any():
+                expected.add((track, t))
+    assert from_ramp[windows[:, 0]].any() and (~from_ramp[windows[:, 0]]).any()
+    assert {(int(a), int(b)) for a, b in windows} == expected
+
+
 def test_merged_cars_add_windows_without_changing_the_main_road_drivers_or_the_scaler(small):
     from dataclasses import replace
     authors = build_dataset(replace(small.config, merged_cars=False))
