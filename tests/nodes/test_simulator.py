@@ -18,12 +18,13 @@ def test_episodes_are_visible_and_the_node_ends_after_the_last(start_node, probe
 
     from nidm_msgs.msg import GroundTruth, TrafficScene
 
-    scenes = probe.subscribe(topics.SCENE, TrafficScene, topics.scene_qos())
-    truths = probe.subscribe(topics.GROUND_TRUTH, GroundTruth, topics.scene_qos())
+    # the recorder's deep queue: the probe keeps every message however late its executor takes them (with the
+    # subscribers' keep-last-10, a busy machine once left this probe only the last 10 of 30 ground truths)
+    scenes = probe.subscribe(topics.SCENE, TrafficScene, topics.recorder_qos())
+    truths = probe.subscribe(topics.GROUND_TRUTH, GroundTruth, topics.recorder_qos())
     clocks = probe.subscribe(topics.CLOCK, Clock, topics.clock_qos())
     simulator = start_node('simulator', episodes=2, first_episode=3, steps=STEPS, vehicle_counts=[4, 6], seed=9,
                            real_time_factor=20.0, wait_for_subscribers=1, wait_for_ground_truth_subscribers=1)
-    # 200 Hz: a probe on a busy machine keeps up with that (at 1 kHz the keep-last-10 queues overflow)
     probe.spin_until(lambda: not simulator.running(), timeout=60, what='the simulator ending on its own')
     probe.spin_for(0.3)
     assert simulator.process.returncode == 0, simulator.output
