@@ -166,8 +166,8 @@ class Dataset:
         try:
             arrays = {'meta': np.array(json.dumps(meta)), 'tracks': self.tracks, 'windows': self.windows,
                       'split': self.split, **{f'info_{k}': v for k, v in self.track_info.items()}}
-            # np.savez's uncompressed zip: about 4x the bytes of deflate at level 1 (49 MB for the default
-            # dataset), written in a seventh of the time and read in half
+            # np.savez's uncompressed zip: several times the bytes of a deflated one, and much faster to
+            # write and to read (`load` reads both)
             with open(tmp, 'xb') as handle, zipfile.ZipFile(handle, 'w', zipfile.ZIP_STORED) as zf:
                 for name, values in arrays.items():
                     with zf.open(f'{name}.npy', 'w', force_zip64=True) as member:
@@ -284,7 +284,7 @@ def fit_scaler(tracks: NDArray[np.float32], windows: NDArray[np.int64], ramp_end
     np.add.at(edges, (windows[:, 0], windows[:, 1] - h + 1), 1)
     np.add.at(edges, (windows[:, 0], windows[:, 1] + f), -1)
     used = np.cumsum(edges, axis=1)[:, :-1] > 0  # (n_tracks, steps): the rows some window covers
-    # (n_rows, C): np.compress is the same selection as tracks[used], several times faster
+    # (n_rows, C): np.compress is the same selection as tracks[used], and faster
     rows = np.compress(used.reshape(-1), tracks.reshape(-1, tracks.shape[-1]), axis=0).astype(np.float64)
     raw = scene_features(rows, np.zeros(N_FEATURES), ramp_end)
     mean, std = np.zeros(N_FEATURES), np.ones(N_FEATURES)

@@ -190,7 +190,7 @@ def spawn_episode(rng: np.random.Generator, config: SimConfig) -> dict[str, NDAr
 
     def demand(k: int, lead_x: float, lead_v: float, x: float, v: float) -> float:
         gap = lead_x - x - 0.5 * (length[k] + sc.vehicle_length)
-        # the compiled scalar IDM called directly: a ufunc call costs ~20x more on Python floats
+        # the compiled scalar IDM called directly: a ufunc call costs far more on Python floats
         return idm_scalar(v, float(gap), v - lead_v, *theta[k])
 
     spacing = sc.lead_position / n_main
