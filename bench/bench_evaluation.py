@@ -8,6 +8,10 @@ trace and driver of the model in one batch, on one thread) for each model on the
 evaluation uses (compiled where the model exports its step, except a baseline above
 joint.DENSE_COMPILED_MAX_ROWS rows: bench/bench_gemm.py), and as the baseline in the same run
 its `act` in torch at every step. Target (issue 11): ≤ 1 s for every model's 2100 rollouts.
+The FLOPs of a run on the evaluation's path (its torch operations, every LSTM layer's included,
+and its compiled step network's products), against the measured matmul peak: the share of the
+peak the run reaches, and the floor, the seconds those FLOPs take at the peak. The world's and
+the filter's arithmetic are not counted.
 With `--full` it also times the whole default `nidm evaluate` into runs/bench/eval (target: under
 10 minutes on this 2-core machine). With `--profile` it prints, per model, where one more run on
 the evaluation's path spends its time (cProfile, the functions with the most time of their own).
@@ -57,6 +61,25 @@ def timed(policy, info, protocol, episodes, compiled: bool, paths: set[str] | No
         closed_loop.joint_rollout = original
 
 
+def protocol_flops(policy, info, protocol, episodes) -> int:
+    """Count the FLOPs of one protocol run on the evaluation's path: torch's operations and the step network's."""
+    import nidm_ros.evaluation.closed_loop as closed_loop
+    original, steps = joint.joint_rollout, []
+
+    def rollout(*args, **kwargs):
+        result = original(*args, **kwargs)
+        steps.append(result.network_steps or 0)
+        return result
+
+    closed_loop.joint_rollout = rollout
+    try:
+        counted = common.torch_flops(policy, lambda: run_closed_loop(policy, info.scaler, info.sim_config, protocol,
+                                                                     episodes))
+    finally:
+        closed_loop.joint_rollout = original
+    return counted + common.network_flops(policy) * sum(steps)
+
+
 def profile(policy, info, protocol, episodes, top: int = 6) -> None:
     """Print the functions with the most time of their own in one run of the protocol, as shares of the run."""
     import cProfile
@@ -100,10 +123,14 @@ def main() -> None:
         window = getattr(info.model_config, 'memory', None) == 'window'  # a minute a run: timed once
         slow = fast if window else timed(policy, info, protocol, episodes, compiled=False)
         path = '+'.join(sorted(paths))
-        figures['models'][model] = {'seconds': fast, 'act_seconds': slow, 'path': path}
+        flops = protocol_flops(policy, info, protocol, episodes)
+        peak = info_machine['matmul_peak_gflops_1_thread'] * 1e9
+        figures['models'][model] = {'seconds': fast, 'act_seconds': slow, 'path': path, 'flops': flops,
+                                    'peak_share': flops / fast / peak, 'floor_s': flops / peak}
         print(f'{model:>10}: {figures["rollouts"]} rollouts in {fast:6.2f} s on the {path} path (target ≤ '
               f'{TARGET_S:g} s: {"met" if fast <= TARGET_S else "MISSED"}); act path {slow:6.2f} s '
-              f'({fast / slow:.2f}x)')
+              f'({fast / slow:.2f}x); {flops / 1e9:.1f} GFLOP, {100 * flops / fast / peak:.1f} % of the matmul peak, '
+              f'{flops / peak:.2f} s at the peak')
         if args.profile:
             profile(policy, info, protocol, episodes)
     if args.full:

@@ -15,10 +15,19 @@ samples, 5 s horizon. Targets (issue 11), p50 on one core: 6 × 20: NIDM ≤ 1.5
 ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms. The FLOPs of a prediction, against the measured matmul peak: the torch
 operations it runs (FlopCounterMode, and every LSTM layer's 8·hidden·(inputs + hidden) per row and
 time step, which that does not count), and the compiled step network's products per row-step it ran
-(NIDM skips it where the merger is masked). The shipped LSTM carries its state, one cell step per
-step; a checkpoint with memory 'window' re-encodes its 30-step window at every step, as the authors'
-lstm_vehicle.py does: about 26 GFLOP per 6 × 20 prediction, so no implementation of that reaches
-5 ms on a core of about 100 GFLOP/s (the cases above 400 rows are skipped for it).
+(NIDM skips it where the merger is masked); and the time those FLOPs take at the peak (the floor of
+an implementation of the same arithmetic that runs no faster than that peak). The shipped LSTM
+carries its state, one cell step per step; a checkpoint with memory 'window' re-encodes its 30-step
+window at every step, as the authors' lstm_vehicle.py does: about 26 GFLOP per 6 × 20 prediction, so
+no implementation of that reaches 5 ms on a core of about 100 GFLOP/s (the cases above 400 rows are
+skipped for it).
+
+Where the time goes (the target cases, 6 × 20 and 50 × 20, on the node's path): p50 of the
+policy's `begin` (the encoders, or the filter's posterior), the on-ramp car's posterior, the
+compiled rollout, the rest of the joint rollout, and everything else in `predict` (the scene's
+arrays, the forecasts); and, in the same run, the same compiled rollout replayed with the world's
+drivers driving every vehicle (the world's share of it; what is left is the policy's: its
+features, network and head).
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from pathlib import Path
 import time
 
 import common
+import numpy as np
 
 from nidm_ros.evaluation.service_protocol import scene_at
 from nidm_ros.learning.checkpoint import load_checkpoint
@@ -49,50 +59,6 @@ def scenes_of(vehicles: int, count: int) -> list:
                                           'scenario.steps': FIRST_SCENE + count + 1})
     log = simulate(config, 3, [0])
     return [scene_at(log, 0, t) for t in range(FIRST_SCENE - HISTORY, FIRST_SCENE + count)]
-
-
-def network_flops(policy) -> int:
-    """Count the FLOPs of one row-step of a model's exported step network (0 without one)."""
-    import torch
-
-    from nidm_ros.data.features import TRACK_CHANNELS
-    begun = policy.begin(torch.zeros(1, HISTORY, 13), 1, generator=torch.Generator().manual_seed(0),
-                         channels=torch.zeros(1, HISTORY, len(TRACK_CHANNELS)))
-    step = policy.compiled(begun, 1)
-    if step is None:
-        return 0
-    net = step.network
-    return 2 * (net.w_features.size + net.w_hidden.size + net.w_out.size)
-
-
-def torch_flops(policy, run) -> int:
-    """
-    Count the FLOPs of the torch operations `run()` executes.
-
-    torch's FlopCounterMode counts the products, plus 2·4·hidden·(inputs + hidden) per row and time
-    step of every nn.LSTM layer, which it does not count.
-    """
-    import torch
-    from torch.utils.flop_counter import FlopCounterMode
-
-    recurrent = 0
-
-    def count(module, inputs, output):
-        nonlocal recurrent
-        rows, steps = inputs[0].shape[:2] if module.batch_first else inputs[0].shape[1::-1]
-        directions = 2 if module.bidirectional else 1
-        for layer in range(module.num_layers):
-            size = module.input_size if layer == 0 else module.hidden_size * directions
-            recurrent += 8 * module.hidden_size * (size + module.hidden_size) * rows * steps * directions
-
-    hooks = [m.register_forward_hook(count) for m in policy.modules() if isinstance(m, torch.nn.LSTM)]
-    try:
-        with FlopCounterMode(display=False) as counter:
-            run()
-    finally:
-        for hook in hooks:
-            hook.remove()
-    return int(counter.get_total_flops()) + recurrent
 
 
 def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, repeats: int,
@@ -124,8 +90,95 @@ def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, rep
             times.append(time.perf_counter() - started)
     finally:
         service.joint_rollout = rollout
-    flops = torch_flops(policy, core.predict) + network_flops(policy) * sum(steps) / max(len(steps), 1)
+    network = common.network_flops(policy, HISTORY) * sum(steps) / max(len(steps), 1)
+    flops = common.torch_flops(policy, core.predict) + network
     return {**common.percentiles(times), 'flops': flops}
+
+
+BREAKDOWN_CASES = ((6, 20), (50, 20))
+"""The cases whose time is broken down into parts (`time_parts`)."""
+
+
+def time_parts(policy, info, scenes: list, samples: int, repeats: int,
+               merger_driver: str = PredictorConfig.merger_driver) -> dict:
+    """
+    Return where a prediction's time goes on the node's path: p50 [ms] of each part of `predict`.
+
+    encoders: `policy.begin`; merger_posterior: the on-ramp car's posterior draws; rollout_kernel: the
+    compiled rollout (0 on another path); rollout_other: the rest of the joint rollout (the sampled
+    worlds, the exported step, the act path's steps); other: the rest of `predict`; world_share: the
+    compiled rollout of one prediction replayed with the world's drivers driving every vehicle (absent
+    where the path is not compiled).
+    """
+    from nidm_ros.prediction import kernel
+    import nidm_ros.prediction.service as service
+    largest = max(len(scene.vehicles) for scene in scenes)
+    core = ScenePredictor(policy, info.scaler, info.sim_config, HISTORY,
+                          PredictorConfig(samples=samples, horizon_steps=50, fused=True, max_vehicles=largest,
+                                          merger_driver=merger_driver))
+    for scene in scenes[:HISTORY]:
+        core.update(scene)
+    core.predict()
+    spent: dict[str, list[float]] = {name: [] for name in ('total', 'begin', 'merger_posterior', 'joint_rollout',
+                                                           'kernel')}
+    captured: list[tuple] = []
+
+    def timed(name: str, function, capture: bool = False):
+        def wrapper(*args, **kwargs):
+            if capture:
+                captured.append(_copied(args))
+            started = time.perf_counter()
+            result = function(*args, **kwargs)
+            spent[name][-1] += time.perf_counter() - started
+            return result
+        return wrapper
+
+    originals = (policy.begin, service._posterior_mergers, service.joint_rollout, kernel.rollout_compiled)
+    policy.begin = timed('begin', originals[0])
+    service._posterior_mergers = timed('merger_posterior', originals[1])
+    service.joint_rollout = timed('joint_rollout', originals[2])
+    kernel.rollout_compiled = timed('kernel', originals[3])
+    try:
+        for i in range(repeats + 1):
+            if i == repeats:  # one more, untimed: the compiled rollout's inputs, for the world's share
+                kernel.rollout_compiled = timed('kernel', originals[3], capture=True)
+            for times in spent.values():
+                times.append(0.0)
+            core.update(scenes[HISTORY + i % (len(scenes) - HISTORY)])
+            started = time.perf_counter()
+            core.predict()
+            spent['total'][-1] = time.perf_counter() - started
+    finally:
+        del policy.begin
+        service._posterior_mergers, service.joint_rollout, kernel.rollout_compiled = originals[1:]
+    rows = [dict(zip(spent, values)) for values in zip(*spent.values())][:repeats]
+    parts = {'encoders': [r['begin'] for r in rows], 'merger_posterior': [r['merger_posterior'] for r in rows],
+             'rollout_kernel': [r['kernel'] for r in rows],
+             'rollout_other': [r['joint_rollout'] - r['begin'] - r['kernel'] for r in rows],
+             'other': [r['total'] - r['joint_rollout'] - r['merger_posterior'] for r in rows]}
+    result = {name: common.percentiles(times)['p50_ms'] for name, times in parts.items()}
+    if captured:  # (traffic, neighbours, road, scripts, prev, rows, scale, net, head, out, safety)
+        args = captured[0]
+        nobody = kernel.Rows(np.zeros(0, np.int64), np.zeros(0, np.int64))
+        out = args[9]._replace(attention=np.zeros((0,) + args[9].attention.shape[1:]))
+        times = []
+        for _ in range(repeats):
+            replay = _copied(args[:5] + (nobody,) + args[6:9] + (out,) + args[10:])
+            started = time.perf_counter()
+            originals[3](*replay)
+            times.append(time.perf_counter() - started)
+        result['world_share'] = common.percentiles(times)['p50_ms']
+    return result
+
+
+def _copied(values):
+    """Copy nested tuples (named or not) of arrays: a rollout's inputs, which it changes."""
+    if isinstance(values, np.ndarray):
+        return values.copy()
+    if isinstance(values, tuple):
+        items = [_copied(v) for v in values]
+        return type(values)(*items) if hasattr(values, '_fields') else tuple(items)
+    return values
 
 
 def affordable(config, vehicles: int, samples: int, compiled: bool) -> bool:
@@ -174,9 +227,11 @@ def main() -> None:
                 if affordable(info.model_config, vehicles, samples, compiled):
                     row['compiled' if compiled else 'act'] = time_predictor(policy, info, scenes[vehicles], samples,
                                                                             compiled, repeats, args.merger_driver)
+            if (vehicles, samples) in BREAKDOWN_CASES and 'compiled' in row:
+                row['parts'] = time_parts(policy, info, scenes[vehicles], samples, repeats, args.merger_driver)
             rows[f'{vehicles}x{samples}'] = row
             print_row(model, vehicles, samples, row, info_machine)
-        figures['models'][model] = {'network_flops_per_row_step': network_flops(policy), 'rows': rows}
+        figures['models'][model] = {'network_flops_per_row_step': common.network_flops(policy, HISTORY), 'rows': rows}
     common.write_json(args.json, figures)
 
 
@@ -186,13 +241,18 @@ def print_row(model: str, vehicles: int, samples: int, row: dict, machine: dict)
     text = f'{model:>10} {vehicles:3d} vehicles x {samples:4d} samples: '
     if fast:
         share = common.peak_share(fast['flops'] / (fast['p50_ms'] / 1e3), machine)
-        text += f'p50 {fast["p50_ms"]:8.2f} ms  p90 {fast["p90_ms"]:8.2f} ms  ({100 * share:4.1f} % of peak)'
+        floor = 1e3 * fast['flops'] / (machine['matmul_peak_gflops_1_thread'] * 1e9)
+        text += (f'p50 {fast["p50_ms"]:8.2f} ms  p90 {fast["p90_ms"]:8.2f} ms  ({100 * share:4.1f} % of peak, '
+                 f'{floor:.2f} ms at it)')
     if slow:
         text += (f'  | act path p50 {slow["p50_ms"]:8.2f} ms'
                  + (f' ({fast["p50_ms"] / slow["p50_ms"]:.3f}x)' if fast else ''))
     if target is not None and fast:
         text += f'  target {target:g} ms {"met" if fast["p50_ms"] <= target else "MISSED"}'
     print(text, flush=True)
+    if 'parts' in row:
+        print(' ' * 12 + 'p50 parts [ms]: ' + ', '.join(f'{name} {value:.2f}' for name, value in row['parts'].items()),
+              flush=True)
 
 
 if __name__ == '__main__':

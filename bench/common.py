@@ -78,6 +78,50 @@ def peak_share(flops_per_second: float, info: dict[str, Any]) -> float:
     return flops_per_second / (info['matmul_peak_gflops_1_thread'] * 1e9)
 
 
+def network_flops(policy, history: int = 30) -> int:
+    """Count the FLOPs of one row-step of a model's exported step network (0 without one); `history` steps of input."""
+    import torch
+
+    from nidm_ros.data.features import TRACK_CHANNELS
+    begun = policy.begin(torch.zeros(1, history, 13), 1, generator=torch.Generator().manual_seed(0),
+                         channels=torch.zeros(1, history, len(TRACK_CHANNELS)))
+    step = policy.compiled(begun, 1)
+    if step is None:
+        return 0
+    net = step.network
+    return 2 * (net.w_features.size + net.w_hidden.size + net.w_out.size)
+
+
+def torch_flops(policy, run) -> int:
+    """
+    Count the FLOPs of the torch operations `run()` executes.
+
+    torch's FlopCounterMode counts the products, plus 2·4·hidden·(inputs + hidden) per row and time
+    step of every nn.LSTM layer, which it does not count.
+    """
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode
+
+    recurrent = 0
+
+    def count(module, inputs, output):
+        nonlocal recurrent
+        rows, steps = inputs[0].shape[:2] if module.batch_first else inputs[0].shape[1::-1]
+        directions = 2 if module.bidirectional else 1
+        for layer in range(module.num_layers):
+            size = module.input_size if layer == 0 else module.hidden_size * directions
+            recurrent += 8 * module.hidden_size * (size + module.hidden_size) * rows * steps * directions
+
+    hooks = [m.register_forward_hook(count) for m in policy.modules() if isinstance(m, torch.nn.LSTM)]
+    try:
+        with FlopCounterMode(display=False) as counter:
+            run()
+    finally:
+        for hook in hooks:
+            hook.remove()
+    return int(counter.get_total_flops()) + recurrent
+
+
 def percentiles(seconds: list[float]) -> dict[str, float]:
     """p50, p90 and p99 of timings, in milliseconds."""
     ordered = sorted(seconds)

@@ -80,24 +80,56 @@ def simulator_section(f: dict) -> list[str]:
 
 def inference_section(f: dict) -> list[str]:
     rows = []
+    peak = f['machine']['matmul_peak_gflops_1_thread'] * 1e9
     for model, entry in f['models'].items():
         for size, row in entry['rows'].items():
             fast, slow = row.get('compiled'), row.get('act')
             rows.append([model, size.replace('x', ' × '), f'{fast["p50_ms"]:.2f}' if fast else '–',
                          f'{fast["p90_ms"]:.2f}' if fast else '–', f'{slow["p50_ms"]:.2f}' if slow else '–',
-                         f'{fast["p50_ms"] / slow["p50_ms"]:.2f}' if fast and slow else '–'])
+                         f'{fast["p50_ms"] / slow["p50_ms"]:.2f}' if fast and slow else '–',
+                         f'{1e3 * fast["flops"] / peak:.2f}' if fast else '–'])
     return ['## Prediction', '', '`.venv/bin/python bench/bench_inference.py` — `ScenePredictor.predict` on one core, '
             "5 s horizon, scenes of one episode during the merge; the baseline is the model's `act` in torch at "
             'every step (`fused: false`), in the same run.', '',
-            *_table(['model', 'vehicles × samples', 'p50 [ms]', 'p90 [ms]', 'act path p50 [ms]', 'ratio'], rows),
-            'Targets (6 × 20 p50): NIDM ≤ 1.5 ms, every other model ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms.', '']
+            *_table(['model', 'vehicles × samples', 'p50 [ms]', 'p90 [ms]', 'act path p50 [ms]', 'ratio',
+                     'floor [ms]'], rows),
+            "The floor is the time the prediction's FLOPs (its torch operations and compiled step network) take at "
+            'the measured one-thread matmul peak: no implementation of the same arithmetic that runs no faster than '
+            'that peak gets below it.', '',
+            'Targets (6 × 20 p50): NIDM ≤ 1.5 ms, every other model ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms.', '',
+            *parts_section(f)]
+
+
+def parts_section(f: dict) -> list[str]:
+    """Tabulate where a prediction's time goes in the target cases (bench_inference's `time_parts`)."""
+    names = ('encoders', 'merger_posterior', 'rollout_kernel', 'world_share', 'rollout_other', 'other')
+    rows = [[model, size.replace('x', ' × '), f'{row["compiled"]["p50_ms"]:.2f}',
+             *(f'{row["parts"][n]:.2f}' if n in row['parts'] else '–' for n in names)]
+            for model, entry in f['models'].items() for size, row in entry['rows'].items() if 'parts' in row]
+    if not rows:
+        return []
+    return ['Where the time goes, p50 of each part [ms]: `begin` (the encoders; the filter: its posterior), the '
+            "on-ramp car's posterior, the compiled rollout and, in the same run, that rollout replayed with the "
+            "world's drivers driving every vehicle (the world's share of it; the rest is the policy's), the rest "
+            'of the joint rollout, and the rest of `predict`.', '',
+            *_table(['model', 'vehicles × samples', 'p50 [ms]', 'encoders', 'on-ramp posterior', 'compiled rollout',
+                     "its world's share", 'rest of the rollout', 'rest of predict'], rows)]
 
 
 def evaluation_section(f: dict) -> list[str]:
-    rows = [[m, r.get('path', '–'), f'{r["seconds"]:.2f}', f'{r["act_seconds"]:.2f}'] for m, r in f['models'].items()]
+    def flops(r: dict) -> list[str]:
+        if 'flops' not in r:  # figures measured before the bench counted them
+            return ['–', '–', '–']
+        return [f'{r["flops"] / 1e9:.1f}', f'{100 * r["peak_share"]:.1f} %', f'{r["floor_s"]:.2f}']
+
+    rows = [[m, r.get('path', '–'), f'{r["seconds"]:.2f}', f'{r["act_seconds"]:.2f}', *flops(r)]
+            for m, r in f['models'].items()]
     text = ['## Evaluation', '', f'`.venv/bin/python bench/bench_evaluation.py` — {f["rollouts"]} closed-loop '
-            'rollouts of 10 s per model on one thread (target ≤ 1 s each), on the path the evaluation takes.', '',
-            *_table(['model', 'path', 'seconds', 'act path seconds (baseline)'], rows)]
+            'rollouts of 10 s per model on one thread (target ≤ 1 s each), on the path the evaluation takes. '
+            "GFLOP: the run's torch operations and compiled step network (not the world's or the filter's "
+            'arithmetic); the floor is the seconds they take at the measured matmul peak.', '',
+            *_table(['model', 'path', 'seconds', 'act path seconds (baseline)', 'GFLOP', 'share of the peak',
+                     'floor [s]'], rows)]
     if 'full_evaluate_s' in f:
         text += [f'The whole default `nidm evaluate`: {f["full_evaluate_s"] / 60:.1f} min (target ≤ 10 min).', '']
     return text

@@ -269,17 +269,21 @@ def _step_by_step(policy: DriverPolicy | None, state, traffic, neighbours, road,
     """
     Roll out one step at a time: the compiled world around `policy.act` in torch.
 
-    Without a policy, around nothing: the world's drivers drive the rows.
+    Without a policy, around nothing: the world's drivers drive the rows, every step in one compiled
+    call (`kernel.rollout_world`) unless a progress bar is shown.
 
     :return: whether the policy reported attention.
     """
+    nobody = Rows(np.zeros(0, np.int64), np.zeros(0, np.int64))
+    if policy is None and not progress:
+        kernel.rollout_world(traffic, neighbours, road, scripts, prev, rows, nobody, out, safety)
+        return True
     worlds, horizon, n_vehicles = out.position.shape
     n_rows = len(rows.world)
     decisions = world_kernel.decisions_like((worlds, n_vehicles))
     controlled, commands = np.zeros((worlds, n_vehicles), bool), np.zeros((worlds, n_vehicles))
     channels, features = np.zeros((n_rows, len(TRACK_CHANNELS))), np.zeros((n_rows, N_FEATURES))
     actions = np.zeros(n_rows)
-    nobody = Rows(np.zeros(0, np.int64), np.zeros(0, np.int64))
     policy_driven = kernel.policy_mask(rows if policy is not None else nobody, worlds, n_vehicles)
     dtype = next(policy.parameters(), torch.zeros((), dtype=torch.float32)).dtype if policy is not None else None
     has_attention = True

@@ -413,6 +413,15 @@ def head_action(t: int, r: int, traffic: Traffic, neighbours: NDArray, rows: Row
     return head.accel_mean + head.accel_std * value
 
 
+@numba.njit(cache=True, error_model='numpy')
+def step_scratch(n_worlds: int, n_vehicles: int) -> tuple[Decisions, NDArray, NDArray]:
+    """Return a whole rollout's zeroed scratch: the decisions, which vehicles a command controls, the commands."""
+    decisions = world.decisions_of(np.zeros((world.DECISION_FLOATS, n_worlds, n_vehicles)),
+                                   np.zeros((world.DECISION_FLAGS, n_worlds, n_vehicles), dtype=np.bool_),
+                                   np.zeros((world.DECISION_INDICES, n_worlds, n_vehicles), dtype=np.int64))
+    return decisions, np.zeros((n_worlds, n_vehicles), dtype=np.bool_), np.zeros((n_worlds, n_vehicles))
+
+
 # nogil: the predictor's scene callbacks run on while it predicts
 @numba.njit(cache=True, error_model='numpy', nogil=True)
 def rollout_compiled(traffic: Traffic, neighbours: NDArray, road: Road, scripts: Scripts, prev_accel: NDArray,
@@ -424,11 +433,7 @@ def rollout_compiled(traffic: Traffic, neighbours: NDArray, road: Road, scripts:
     :return: the row-steps the policy's network ran for.
     """
     n_worlds, n_vehicles = traffic.position.shape
-    decisions = world.decisions_of(np.zeros((world.DECISION_FLOATS, n_worlds, n_vehicles)),
-                                   np.zeros((world.DECISION_FLAGS, n_worlds, n_vehicles), dtype=np.bool_),
-                                   np.zeros((world.DECISION_INDICES, n_worlds, n_vehicles), dtype=np.int64))
-    controlled = np.zeros((n_worlds, n_vehicles), dtype=np.bool_)
-    commands = np.zeros((n_worlds, n_vehicles))
+    decisions, controlled, commands = step_scratch(n_worlds, n_vehicles)
     actions = np.zeros(rows.world.shape[0])
     work = workspace(rows.world.shape[0], net)
     policy_driven = policy_mask(rows, n_worlds, n_vehicles)
@@ -442,6 +447,27 @@ def rollout_compiled(traffic: Traffic, neighbours: NDArray, road: Road, scripts:
     return network_steps
 
 
+# nogil: the predictor's scene callbacks run on while it predicts
+@numba.njit(cache=True, error_model='numpy', nogil=True)
+def rollout_world(traffic: Traffic, neighbours: NDArray, road: Road, scripts: Scripts, prev_accel: NDArray,
+                  rows: Rows, nobody: Rows, out: Outputs, safety: bool) -> None:
+    """
+    Run the whole rollout in one call with the world's drivers driving every vehicle, the rows included.
+
+    The rows (the ones a policy handed its parameters to the world for) get C-IDM's decisions as their
+    attention; `nobody` is an empty Rows (no command replaces a driver's demand).
+    """
+    n_worlds, n_vehicles = traffic.position.shape
+    decisions, controlled, commands = step_scratch(n_worlds, n_vehicles)
+    policy_driven = np.zeros((n_worlds, n_vehicles), dtype=np.bool_)
+    actions = np.zeros(0)
+    for t in range(out.position.shape[1]):
+        begin_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands, policy_driven)
+        world_driven_attention(t, rows, decisions, out.attention)
+        end_step(t, traffic, neighbours, road, scripts, decisions, controlled, commands, nobody, actions, prev_accel,
+                 out, safety)
+
+
 @numba.njit(cache=True, error_model='numpy')
 def world_driven_attention(t: int, rows: Rows, decisions: Decisions, attention: NDArray) -> None:
     """For rows the world's own drivers drive: C-IDM's decision as (w_leader, w_merger)."""
@@ -452,4 +478,4 @@ def world_driven_attention(t: int, rows: Rows, decisions: Decisions, attention: 
 
 __all__ = ['AUTHORS_COLLISION_DISTANCE', 'FeatureScale', 'MOBIL_DECIDES', 'Outputs', 'Rows', 'Scripts', 'Workspace',
            'begin_step', 'end_step', 'is_close_call', 'policy_inputs', 'policy_mask', 'rollout_compiled',
-           'standardized_features', 'workspace', 'world_driven_attention']
+           'rollout_world', 'standardized_features', 'step_scratch', 'workspace', 'world_driven_attention']

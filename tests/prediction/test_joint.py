@@ -182,13 +182,15 @@ def test_the_policys_features_in_the_kernel_are_the_datasets(shipped):
     assert (expected_channels[:, 12] > 0.5).sum() > 5  # mergers present in some rows
 
 
-def test_world_driven_rows_are_the_simulator_itself():
+@pytest.mark.parametrize('progress', [None, 'world'])  # one compiled call; step by step behind a progress bar
+def test_world_driven_rows_are_the_simulator_itself(progress):
     # the anchor policy hands the true parameters to the world: merges and yields included, nothing changes
     config, state, drivers, prev = traffic_at(60, episodes=16)
     driven = followers(state, drivers, config)
     e, v = np.nonzero(driven)
     anchor = SimulatorPolicy({n: getattr(drivers, n)[e, v] for n in DRIVER_PARAMETERS})
-    rolled = joint_rollout(anchor, None, state, drivers, prev, driven, np.zeros((len(e), 30, 13)), 2, 120, config)
+    rolled = joint_rollout(anchor, None, state, drivers, prev, driven, np.zeros((len(e), 30, 13)), 2, 120, config,
+                           progress=progress)
     assert rolled.path == 'world'
     merges = yields = 0
     for t in range(120):

@@ -227,7 +227,8 @@ class IDMFilter(DriverPolicy):
         parameters, log_lik = np.zeros((drivers, p, N_PARAMETERS)), np.zeros((drivers, p))
         for b in np.nonzero(warm)[0]:
             u[b], parameters[b], log_lik[b] = cast(tuple, previous[b])  # warm: an entry, not None
-        u[~warm] = self.initial_particles(int((~warm).sum()), rng)
+        if not warm.all():  # (the predictor's steady state is every driver warm: no prior draws to make)
+            u[~warm] = self.initial_particles(int((~warm).sum()), rng)
         flags = np.zeros((drivers, p), np.bool_)
         sample_u, sample_parameters = np.zeros((drivers, k, N_LATENT)), np.zeros((drivers, k, N_PARAMETERS))
         sample_flags = np.zeros((drivers, k), np.bool_)
