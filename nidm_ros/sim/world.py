@@ -266,15 +266,17 @@ def step(state: TrafficState, drivers: Drivers, config: SimConfig, command: Comm
         where = [tuple(int(i) for i in p) for p in np.argwhere(flags[3])[:5]]
         raise NonFiniteCommandError(f'{invalid} controlled vehicle(s) commanded a non-finite acceleration '
                                     f'(episode, vehicle): {where}')
-    # built without the frozen dataclasses' per-field __init__: this runs once per step of every rollout
-    new_state = _frozen(TrafficState, position=floats[0], speed=floats[1], lateral=floats[2], lane=small[0],
-                        merge_state=small[1], attended=indices[0], step=state.step + 1, neighbours=neighbours)
-    record = _frozen(StepRecord, accel=floats[4], leader=indices[1], merger=indices[2], attention=flags[0],
-                     merge_decision=flags[1], collision=flags[2], demand=demand)
+    # built without the frozen dataclasses' per-field __init__ (and without **kwargs): this runs once per step
+    new_state = _frozen(TrafficState, {'position': floats[0], 'speed': floats[1], 'lateral': floats[2],
+                                       'lane': small[0], 'merge_state': small[1], 'attended': indices[0],
+                                       'step': state.step + 1, 'neighbours': neighbours})
+    record = _frozen(StepRecord, {'accel': floats[4], 'leader': indices[1], 'merger': indices[2],
+                                  'attention': flags[0], 'merge_decision': flags[1], 'collision': flags[2],
+                                  'demand': demand})
     return new_state, record
 
 
-def _frozen(cls: type, **fields):
+def _frozen(cls: type, fields: dict[str, Any]):
     """Build an instance of a frozen dataclass from all its fields, without its generated __init__ (the same object)."""
     instance: Any = object.__new__(cls)
     instance.__dict__.update(fields)
