@@ -64,19 +64,9 @@ def timed(policy, info, protocol, episodes, compiled: bool, paths: set[str] | No
 def protocol_flops(policy, info, protocol, episodes) -> int:
     """Count the FLOPs of one protocol run on the evaluation's path: torch's operations and the step network's."""
     import nidm_ros.evaluation.closed_loop as closed_loop
-    original, steps = joint.joint_rollout, []
-
-    def rollout(*args, **kwargs):
-        result = original(*args, **kwargs)
-        steps.append(result.network_steps or 0)
-        return result
-
-    closed_loop.joint_rollout = rollout
-    try:
+    with common.network_steps_counted(closed_loop) as steps:
         counted = common.torch_flops(policy, lambda: run_closed_loop(policy, info.scaler, info.sim_config, protocol,
                                                                      episodes))
-    finally:
-        closed_loop.joint_rollout = original
     return counted + common.network_flops(policy) * sum(steps)
 
 

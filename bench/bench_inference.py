@@ -61,10 +61,8 @@ def scenes_of(vehicles: int, count: int) -> list:
     return [scene_at(log, 0, t) for t in range(FIRST_SCENE - HISTORY, FIRST_SCENE + count)]
 
 
-def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, repeats: int,
-                   merger_driver: str = PredictorConfig.merger_driver) -> dict:
-    """p50/p90/p99 of predict() over the timed scenes, and the FLOPs of one prediction (torch and the step network)."""
-    from nidm_ros.prediction import joint
+def warm_predictor(policy, info, scenes: list, samples: int, compiled: bool, merger_driver: str) -> ScenePredictor:
+    """Return the predictor core with the histories filled by the untimed scenes and its kernels loaded."""
     largest = max(len(scene.vehicles) for scene in scenes)  # the cap must hold the scene, and K x H x cap fit a message
     core = ScenePredictor(policy, info.scaler, info.sim_config, HISTORY,
                           PredictorConfig(samples=samples, horizon_steps=50, fused=compiled, max_vehicles=largest,
@@ -72,24 +70,21 @@ def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, rep
     for scene in scenes[:HISTORY]:
         core.update(scene)
     core.predict()  # the first prediction loads the kernels
-    steps, times = [], []
-    rollout = joint.joint_rollout
+    return core
 
-    def counting(*args, **kwargs):
-        result = rollout(*args, **kwargs)
-        steps.append(result.network_steps or 0)
-        return result
 
+def time_predictor(policy, info, scenes: list, samples: int, compiled: bool, repeats: int,
+                   merger_driver: str = PredictorConfig.merger_driver) -> dict:
+    """p50/p90/p99 of predict() over the timed scenes, and the FLOPs of one prediction (torch and the step network)."""
     import nidm_ros.prediction.service as service
-    service.joint_rollout = counting
-    try:
+    core = warm_predictor(policy, info, scenes, samples, compiled, merger_driver)
+    times = []
+    with common.network_steps_counted(service) as steps:
         for i in range(repeats):
             core.update(scenes[HISTORY + i % (len(scenes) - HISTORY)])
             started = time.perf_counter()
             core.predict()
             times.append(time.perf_counter() - started)
-    finally:
-        service.joint_rollout = rollout
     network = common.network_flops(policy, HISTORY) * sum(steps) / max(len(steps), 1)
     flops = common.torch_flops(policy, core.predict) + network
     return {**common.percentiles(times), 'flops': flops}
@@ -112,13 +107,7 @@ def time_parts(policy, info, scenes: list, samples: int, repeats: int,
     """
     from nidm_ros.prediction import kernel
     import nidm_ros.prediction.service as service
-    largest = max(len(scene.vehicles) for scene in scenes)
-    core = ScenePredictor(policy, info.scaler, info.sim_config, HISTORY,
-                          PredictorConfig(samples=samples, horizon_steps=50, fused=True, max_vehicles=largest,
-                                          merger_driver=merger_driver))
-    for scene in scenes[:HISTORY]:
-        core.update(scene)
-    core.predict()
+    core = warm_predictor(policy, info, scenes, samples, True, merger_driver)
     spent: dict[str, list[float]] = {name: [] for name in ('total', 'begin', 'merger_posterior', 'joint_rollout',
                                                            'kernel')}
     captured: list[tuple] = []

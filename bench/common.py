@@ -7,6 +7,7 @@ their figures for `bench/performance.py`, which makes docs/performance.md from t
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 import json
 import os
 from pathlib import Path
@@ -14,7 +15,7 @@ import platform
 import statistics
 import sys
 import time
-from typing import Any
+from typing import Any, Iterator
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -90,6 +91,24 @@ def network_flops(policy, history: int = 30) -> int:
         return 0
     net = step.network
     return 2 * (net.w_features.size + net.w_hidden.size + net.w_out.size)
+
+
+@contextmanager
+def network_steps_counted(module) -> Iterator[list[int]]:
+    """Within the block, list the step network's row-steps of every joint rollout that `module` calls."""
+    from nidm_ros.prediction import joint
+    original, steps = joint.joint_rollout, []
+
+    def counting(*args, **kwargs):
+        result = original(*args, **kwargs)
+        steps.append(result.network_steps or 0)
+        return result
+
+    module.joint_rollout = counting
+    try:
+        yield steps
+    finally:
+        module.joint_rollout = original
 
 
 def torch_flops(policy, run) -> int:
