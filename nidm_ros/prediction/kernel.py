@@ -111,7 +111,7 @@ class Outputs(NamedTuple):
 # ----------------------------------------------------------------------------------------------
 # the policy's view: raw channels and model features
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def channels_of(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, w: int, i: int, out: NDArray) -> None:
     """Write the raw TRACK_CHANNELS of vehicle i of world w (this step's accelerations unknown: 0)."""
     for c in range(out.shape[0]):
@@ -128,7 +128,7 @@ def channels_of(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, w: i
         out[_M_MERGING] = 1.0 if traffic.merge_state[w, merger] == MERGING else 0.0
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def features_of(c: NDArray, scale: FeatureScale, out: NDArray) -> None:
     """Write the 13 standardized model features of one row of raw channels (scene_features, standardize)."""
     has_leader, has_merger = c[_L_EXISTS] > 0.5, c[_M_EXISTS] > 0.5
@@ -157,7 +157,7 @@ def features_of(c: NDArray, scale: FeatureScale, out: NDArray) -> None:
         out[f] = (out[f] - scale.mean[f]) / scale.std[f]
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def standardized_features(channels: NDArray, scale: FeatureScale, out: NDArray) -> None:
     """Write the standardized model features (R, 13) of R rows of raw channels (R, C) (e.g. histories, flattened)."""
     for r in range(channels.shape[0]):
@@ -372,7 +372,7 @@ def compiled_actions(t: int, traffic: Traffic, neighbours: NDArray, prev_accel: 
     return m
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def head_action(t: int, r: int, traffic: Traffic, neighbours: NDArray, rows: Rows, net: StepWeights,
                 head: ActionHead, out: NDArray, to_leader: float, attention: NDArray) -> float:
     """One row's acceleration from its network outputs `out` [m/s²]."""

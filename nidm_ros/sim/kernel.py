@@ -19,6 +19,12 @@ plain Python, the oracle the tests hold this kernel equal to.
 
 World arrays are passed as a `Traffic` (mutated in place by `advance`) and the road as a `Road`,
 both NamedTuples that numba compiles as records.
+
+The functions run per world or per vehicle (`drive`, `advance`, MOBIL, collisions, neighbours) are
+inlined into their callers (`inline='always'`): a compiled call that is not inlined increments and
+decrements the reference count of every array it is handed, each a call with an atomic operation, and
+with a Traffic and Decisions that is some 40 of them per world and step, more than the arithmetic of
+a small world.
 """
 
 from __future__ import annotations
@@ -254,7 +260,7 @@ def find_neighbours_of(x: NDArray, lane: NDArray, merge_state: NDArray, exists: 
         neighbours_by_sweep(x, lane, merge_state, exists, ramp_end, out)
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def neighbours_by_pairs(x: NDArray, lane: NDArray, merge_state: NDArray, exists: NDArray, ramp_end: float,
                         out: NDArray) -> None:
     """`find_neighbours_of` by looking at every pair of vehicles (quadratic, the faster below SWEEP_FROM slots)."""
@@ -356,7 +362,7 @@ def towards_ramp_end(p: NDArray, i: int, x: NDArray, v: NDArray, length: NDArray
                       p[i, MIN_GAP], p[i, MAX_ACCEL], p[i, MAX_DECEL])
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def drive(traffic: Traffic, w: int, neighbours: NDArray, road: Road, out: Decisions,
           taken_over: NDArray | None = None) -> None:
     """
@@ -421,7 +427,7 @@ def command(out: Decisions, w: int, i: int, value: float, braking_limit: float) 
 # ----------------------------------------------------------------------------------------------
 # phases 6-8: merge decisions, motion, collisions
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def mobil_decides(traffic: Traffic, w: int, i: int, neighbours: NDArray, road: Road, out: Decisions) -> bool:
     """Phase 6 for ramp vehicle i of world w: MOBIL on the demands everybody chose this step."""
     x, v, p, length = traffic.position[w], traffic.speed[w], traffic.params[w], traffic.length[w]
@@ -498,7 +504,7 @@ def footprints_overlap_rows(x: NDArray, y: NDArray, length: NDArray, exists: NDA
         mark_overlaps(x[r], y[r], length[r], exists[r], width, out[r])
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def mark_collisions(traffic: Traffic, w: int, road: Road, out: NDArray) -> None:
     """
     Run phase 8 for world w: mark the vehicles that collide in out (V,).
@@ -511,7 +517,7 @@ def mark_collisions(traffic: Traffic, w: int, road: Road, out: NDArray) -> None:
     mark_overlaps(x, traffic.lateral[w], length, exists, road.vehicle_width, out)
 
 
-@numba.njit(cache=True, error_model='numpy')
+@numba.njit(cache=True, error_model='numpy', inline='always')
 def advance(traffic: Traffic, w: int, neighbours: NDArray, road: Road, merge_override: NDArray,
             out: Decisions) -> None:
     """
