@@ -157,17 +157,16 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
             if not alive[i]:
                 continue
             work += 1
-            p = params[i]
-            demand_a = to_leader = idm_scalar(v, gap, rate, p[DESIRED_SPEED], p[TIME_HEADWAY], p[MIN_GAP],
-                                              p[MAX_ACCEL], p[MAX_DECEL])
+            demand_a = to_leader = idm_scalar(v, gap, rate, params[i, DESIRED_SPEED], params[i, TIME_HEADWAY],
+                                              params[i, MIN_GAP], params[i, MAX_ACCEL], params[i, MAX_DECEL])
             yields_a = yields_b = False
             to_merger = 0.0
             if possible:  # elsewhere C-IDM says no whatever the demand towards the merger
-                to_merger = idm_scalar(v, gap_m, rate_m, p[DESIRED_SPEED], p[TIME_HEADWAY], p[MIN_GAP],
-                                       p[MAX_ACCEL], p[MAX_DECEL])
+                to_merger = idm_scalar(v, gap_m, rate_m, params[i, DESIRED_SPEED], params[i, TIME_HEADWAY],
+                                       params[i, MIN_GAP], params[i, MAX_ACCEL], params[i, MAX_DECEL])
                 yields_a = yields_scalar(x, v, x_leader, x_m, v_m, y_m, merging, True, flag_a[i] and same, to_merger,
-                                         p[POLITENESS], p[SAFE_BRAKING], p[MAX_DECEL], road.ramp_start,
-                                         road.main_center, road.lane_boundary, road.lateral_speed)
+                                         params[i, POLITENESS], params[i, SAFE_BRAKING], params[i, MAX_DECEL],
+                                         road.ramp_start, road.main_center, road.lane_boundary, road.lateral_speed)
                 if yields_a:
                     demand_a = to_merger
             residual = (applied_acceleration(demand_a, v, road) - accel) * inv_sigma
@@ -176,9 +175,9 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
             if split[i]:
                 if possible:
                     yields_b = yields_scalar(x, v, x_leader, x_m, v_m, y_m, merging, True, flag_b[i] and same,
-                                             to_merger, p[POLITENESS], p[SAFE_BRAKING], p[MAX_DECEL],
-                                             road.ramp_start, road.main_center, road.lane_boundary,
-                                             road.lateral_speed)
+                                             to_merger, params[i, POLITENESS], params[i, SAFE_BRAKING],
+                                             params[i, MAX_DECEL], road.ramp_start, road.main_center,
+                                             road.lane_boundary, road.lateral_speed)
                 residual = (applied_acceleration(to_merger if yields_b else to_leader, v, road) - accel) * inv_sigma
                 lb[i] -= 0.5 * residual * residual
                 flag_b[i] = yields_b
@@ -209,11 +208,10 @@ def _on_ramp(row: NDArray, params: NDArray, inv_sigma: float, road: Road, thresh
         if not alive[i]:
             continue
         work += 1
-        p = params[i]
-        to_leader = idm_scalar(v, row[_L_GAP], row[_L_RATE], p[DESIRED_SPEED], p[TIME_HEADWAY], p[MIN_GAP],
-                               p[MAX_ACCEL], p[MAX_DECEL])
-        to_end = idm_scalar(v, row[_RAMP_GAP], v, p[DESIRED_SPEED], p[TIME_HEADWAY], p[MIN_GAP], p[MAX_ACCEL],
-                            p[MAX_DECEL])
+        to_leader = idm_scalar(v, row[_L_GAP], row[_L_RATE], params[i, DESIRED_SPEED], params[i, TIME_HEADWAY],
+                               params[i, MIN_GAP], params[i, MAX_ACCEL], params[i, MAX_DECEL])
+        to_end = idm_scalar(v, row[_RAMP_GAP], v, params[i, DESIRED_SPEED], params[i, TIME_HEADWAY], params[i, MIN_GAP],
+                            params[i, MAX_ACCEL], params[i, MAX_DECEL])
         residual = (applied_acceleration(min(to_leader, to_end), v, road) - accel) * inv_sigma
         out[i] -= 0.5 * residual * residual
         if out[i] < threshold[i]:
