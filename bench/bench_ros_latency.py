@@ -15,7 +15,8 @@ localhost, and publishes scenes of one simulated episode (6 vehicles by default)
 
 1. latency: one scene at a time; time from publishing a scene to receiving its prediction
    (matched by stamp), p50 / p99 / max, next to the predictor's own compute_time and the core's
-   predict() timed in this process on the same scenes (what DDS and the node add);
+   predict() timed in this process on the same scenes before the node starts, one after the other and
+   at one scene per 100 ms (what DDS and the node add to the paced core);
 2. 10 Hz: the simulator's rate for 20 s, first alone (the baseline), then next to a CPU-heavy
    neighbour (a torch matmul loop on two threads, as a training job): scenes predicted, latency
    p50 / p99 / max, and their ratio to the baseline measured in the same run;
@@ -94,8 +95,13 @@ def make_scenes(vehicles: int, count: int, seed: int):
 
 
 def core_timing(checkpoint: Path, scenes, samples: int, horizon: int, repeats: int,
-                fused: bool = True) -> list[float]:
-    """predict() of the core on the same scenes, in this process [s]; fused=False: the generic rollout."""
+                fused: bool = True, period: float = 0.0) -> list[float]:
+    """
+    predict() of the core on the same scenes, in this process [s]; fused=False: the generic rollout.
+
+    :param period: 0: one prediction after the other; else one scene every `period` seconds, as a node
+        sees them (a core that idles between predictions runs them slower on this kind of machine).
+    """
     import torch
 
     from nidm_ros.nodes.conversions import scene_from_message
@@ -106,9 +112,12 @@ def core_timing(checkpoint: Path, scenes, samples: int, horizon: int, repeats: i
     core = ScenePredictor.from_checkpoint(str(checkpoint), config)
     core.warm_up()  # as the node does before its first scene
     times = []
+    due = time.perf_counter()
     for i, message in enumerate(scenes[:30 + repeats]):
         core.update(scene_from_message(message))
         if i >= 30:
+            due += period
+            time.sleep(max(0.0, due - time.perf_counter()))
             started = time.perf_counter()
             core.predict()
             times.append(time.perf_counter() - started)
@@ -251,6 +260,13 @@ def main() -> int:
         empty.write_text('<?xml version="1.0" encoding="UTF-8" ?>\n'
                          '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"/>\n')
         env.update({name: str(empty) for name in PROFILE_VARIABLES})
+    # the core alone first, before the node starts: its start-up would share the two cores with it
+    scenes = make_scenes(args.vehicles, args.count + 40, seed=11)
+    core = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50),
+                       fused=not args.no_fused)  # the core as the node runs it
+    paced = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50),
+                        fused=not args.no_fused, period=0.1)  # one scene per 100 ms, as the simulator sends them
+    generic = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, 20, fused=False)
     log = open(Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_predictor_{os.getpid()}.log', 'w')
     predictor = subprocess.Popen(
         [ros2, 'run', 'nidm_ros', 'predictor', '--ros-args', '-p', f'checkpoint:={checkpoint}',
@@ -259,15 +275,14 @@ def main() -> int:
         env=env, stdout=log, stderr=subprocess.STDOUT)
     results: dict = {'model': str(checkpoint), 'samples': args.samples, 'horizon_steps': args.horizon_steps,
                      'vehicles': args.vehicles, 'fastdds': 'defaults' if args.fastdds_defaults else 'shipped profile',
-                     'cpu_count': os.cpu_count(), 'load_average': os.getloadavg()}
+                     'cpu_count': os.cpu_count(), 'load_average': os.getloadavg(),
+                     'core_predict_ms': {'p50': 1e3 * float(np.median(core)),
+                                         'p99': 1e3 * float(np.quantile(core, 0.99))},
+                     'core_predict_paced_ms': {'p50': 1e3 * float(np.median(paced)),
+                                               'p99': 1e3 * float(np.quantile(paced, 0.99))},
+                     'core_predict_generic_ms': {'p50': 1e3 * float(np.median(generic))}}
     bench = None
     try:
-        scenes = make_scenes(args.vehicles, args.count + 40, seed=11)
-        core = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50),
-                           fused=not args.no_fused)  # the core as the node runs it
-        results['core_predict_ms'] = {'p50': 1e3 * float(np.median(core)), 'p99': 1e3 * float(np.quantile(core, 0.99))}
-        generic = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, 20, fused=False)
-        results['core_predict_generic_ms'] = {'p50': 1e3 * float(np.median(generic))}
         bench = Bench()
         if not bench.wait_for(lambda: bench.scenes.get_subscription_count() > 0, timeout=120):
             raise SystemExit('the predictor did not subscribe within 120 s:\n' + Path(log.name).read_text()[-2000:])
@@ -385,9 +400,12 @@ def main() -> int:
                   TARGETS_P99_MS[max(TARGETS_P99_MS)])
     print(f'  target p99 <= {target:g} ms: p99 / target = {lat["p99"] / target:.2f}'
           f' ({"met" if lat["p99"] <= target else "NOT met"})')
-    print(f'  the node\'s compute_time p50 {node_ms["p50"]:.1f} ms; the core\'s predict() alone p50 '
-          f'{core_ms["p50"]:.1f} ms, p99 {core_ms["p99"]:.1f} ms (DDS and the node add '
-          f'{lat["p50"] - core_ms["p50"]:.1f} ms at p50, end-to-end / core = {lat["p50"] / core_ms["p50"]:.2f})')
+    paced_ms = results['core_predict_paced_ms']
+    print(f'  the node\'s compute_time p50 {node_ms["p50"]:.1f} ms; the core\'s predict() alone, before the node '
+          f'started: p50 {core_ms["p50"]:.1f} ms, p99 {core_ms["p99"]:.1f} ms one after the other, p50 '
+          f'{paced_ms["p50"]:.1f} ms, p99 {paced_ms["p99"]:.1f} ms at one scene per 100 ms (DDS and the node add '
+          f'{lat["p50"] - paced_ms["p50"]:.1f} ms at p50 to the paced core, end-to-end / paced core = '
+          f'{lat["p50"] / paced_ms["p50"]:.2f})')
     generic_ms = results['core_predict_generic_ms']['p50']
     print(f"  baseline: the core's predict() with the generic joint_rollout (fused=False) p50 {generic_ms:.1f} ms; "
           f'fused / generic = {core_ms["p50"] / generic_ms:.3f}')

@@ -168,14 +168,19 @@ def ros_section(figures: dict) -> list[str]:
         lat, node, core = f['latency_ms'], f['node_compute_time_ms'], f['core_predict_ms']
         over = f['overload']
         rows.append([f'{f["vehicles"]} x {f["samples"]}', f'{lat["p50"]:.1f} / {lat["p99"]:.1f}',
-                     f'{node["p50"]:.1f} / {node["p99"]:.1f}', f'{core["p50"]:.1f}',
+                     f'{node["p50"]:.1f} / {node["p99"]:.1f}',
+                     f'{core["p50"]:.1f} / ' + (f'{f["core_predict_paced_ms"]["p50"]:.1f}'
+                                               if 'core_predict_paced_ms' in f else '–'),
                      f'{f["max_rate_without_drops_hz"]:g}', f'{over["latency_ms_p99"]:.1f}',
                      f'{over["rss_mib_before"]:.0f} → {over["rss_mib_after"]:.0f}'])
     model = figures[0].get('model', 'nidm')
     return ['## Over DDS', '', f'`.venv/bin/python bench/bench_ros_latency.py [--vehicles 50]` — the predictor node '
             f'({model}) started as `ros2 run` starts it, scenes published over DDS on localhost, latency from '
-            'publishing a scene to receiving its prediction [ms]:', '',
-            *_table(['vehicles x samples', 'latency p50 / p99', 'node compute p50 / p99', 'core predict p50',
+            'publishing a scene to receiving its prediction [ms]; the core alone is timed in the bench process '
+            "before the node starts, back to back and at the simulator's one scene per 100 ms (an idle core runs a "
+            'prediction slower on this kind of machine):', '',
+            *_table(['vehicles x samples', 'latency p50 / p99', 'node compute p50 / p99',
+                     'core predict p50, one after the other / one per 100 ms',
                      'highest rate without drops [Hz]', 'p99 at 10x overload', 'RSS under overload [MiB]'], rows)]
 
 
