@@ -167,10 +167,9 @@ def ros_section(figures: dict) -> list[str]:
     for f in figures:
         lat, node, core = f['latency_ms'], f['node_compute_time_ms'], f['core_predict_ms']
         over = f['overload']
+        paced = f'{f["core_predict_paced_ms"]["p50"]:.1f}' if 'core_predict_paced_ms' in f else '–'
         rows.append([f'{f["vehicles"]} x {f["samples"]}', f'{lat["p50"]:.1f} / {lat["p99"]:.1f}',
-                     f'{node["p50"]:.1f} / {node["p99"]:.1f}',
-                     f'{core["p50"]:.1f} / ' + (f'{f["core_predict_paced_ms"]["p50"]:.1f}'
-                                               if 'core_predict_paced_ms' in f else '–'),
+                     f'{node["p50"]:.1f} / {node["p99"]:.1f}', f'{core["p50"]:.1f} / {paced}',
                      f'{f["max_rate_without_drops_hz"]:g}', f'{over["latency_ms_p99"]:.1f}',
                      f'{over["rss_mib_before"]:.0f} → {over["rss_mib_after"]:.0f}'])
     model = figures[0].get('model', 'nidm')
