@@ -22,9 +22,9 @@ both NamedTuples that numba compiles as records.
 
 The functions run per world or per vehicle (`drive`, `advance`, MOBIL, collisions, neighbours) are
 inlined into their callers (`inline='always'`): a compiled call that is not inlined increments and
-decrements the reference count of every array it is handed, each a call with an atomic operation, and
-with a Traffic and Decisions that is some 40 of them per world and step, more than the arithmetic of
-a small world.
+decrements the reference count of every array it is handed, each a call with an atomic operation: 40
+of them per world and step for a Traffic and its Decisions (20 arrays), a cost the arithmetic of a
+world of a few vehicles does not hide (bench/bench_simulator.py, before and after).
 """
 
 from __future__ import annotations
