@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 20614016807
+    nanoseconds: 23479527523
   starting_time:
-    nanoseconds_since_epoch: 1798041910442567670
+    nanoseconds_since_epoch: 1798162289809935064
   message_count: 1200
   topics_with_message_count:
   - topic_metadata:
@@ -102,9 +102,9 @@ rosbag2_bagfile_information:
   files:
   - path: sample_sumo_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1798041910442567670
+      nanoseconds_since_epoch: 1798162289809935064
     duration:
-      nanoseconds: 20614016807
+      nanoseconds: 23479527523
     message_count: 1200
   custom_data:
     recorded_by: nidm_ros evaluator
