@@ -4,8 +4,10 @@ The IDM as a differentiable torch layer, and the bounded driver parameters that 
 `idm_acceleration` is the simulator's `nidm_ros.sim.idm.idm_acceleration` written for torch
 (paper eq. 1 with the ReLU desired gap of eq. 3, gaps floored at the same small positive
 minimum), followed by the authors' symmetric clip to ±ACCEL_CLIP. The paper writes that clip as
-"min{f_IDM, −6}"; the authors' code clips to [−6, 6], and so do we. A test holds this layer
-equal to the simulator in float64 and runs `torch.autograd.gradcheck` on it.
+"min{f_IDM, −6}"; the authors' code clips to [−6, 6], and so does the default. A checkpoint carries
+its own clip (`NIDMConfig.accel_clip`): the shipped NIDM's fine-tune clips at ±9 m/s², the world's
+braking limit (models/README.md). A test holds this layer equal to the simulator in float64 and runs
+`torch.autograd.gradcheck` on it.
 
 `bounded_parameters` is the generalised logistic of eq. 5,
 λ = λ_tim + (λ_agg − λ_tim) / (1 + exp(−δ·x)) with δ = 4 / (λ_agg − λ_tim), which maps any

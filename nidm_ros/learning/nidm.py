@@ -98,7 +98,8 @@ class NIDMConfig:
     parameter_bounds: ParameterBounds = parameter_bounds()
     """(λ_agg, λ_tim) of each IDM parameter, from the simulator's DriverConfig."""
     accel_clip: float = ACCEL_CLIP
-    """The IDM layer's symmetric output clip [m/s²]."""
+    """The IDM layer's symmetric output clip [m/s²]: the authors' 6 by default; the shipped NIDM's fine-tune
+    uses 9, the world's `VehicleConfig.braking_limit` (models/README.md)."""
     mask_merger_behind: bool = True
     """Also mask the merger when its centre is not ahead of the ego's (it cannot be followed)."""
     prior_temperature: float = 1.0
@@ -111,8 +112,9 @@ class NIDMConfig:
     the samples start to yield to a merger (0: none, the paper's model)."""
 
     FINE_TUNABLE: ClassVar[tuple[str, ...]] = ('kl_weight', 'prior_rollout_fraction', 'prior_temperature',
-                                               'merger_logit_noise')
-    """Fields a fine-tune (`nidm train --init --set`) may change: none of them changes a weight's shape or meaning."""
+                                               'merger_logit_noise', 'accel_clip')
+    """Fields a fine-tune (`nidm train --init --set`) may change: none of them changes a weight's shape or meaning
+    (accel_clip bounds the IDM layer's output, not a weight)."""
 
     def __post_init__(self) -> None:
         if not self.prior_temperature > 0.0:

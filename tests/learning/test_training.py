@@ -212,7 +212,7 @@ def test_a_fine_tune_may_change_nidms_recipe_fields_but_not_its_architecture(dat
     base = tiny_config('nidm', dataset)
     train('nidm', data, first, TrainConfig(epochs=1, batch_size=64, max_steps=1, seed=4), base, progress=False)
     tuned = tmp_path / 'tuned' / 'nidm.pt'
-    noisy = dataclasses.replace(base, merger_logit_noise=0.5, kl_weight=0.05)
+    noisy = dataclasses.replace(base, merger_logit_noise=0.5, kl_weight=0.05, accel_clip=9.0)
     train('nidm', data, tuned, TrainConfig(epochs=1, batch_size=64, max_steps=1, seed=4, init=str(first)), noisy,
           progress=False)
     assert load_checkpoint(tuned)[1].model_config == noisy
