@@ -107,6 +107,14 @@ def test_mismatched_weights_config_or_features_raise_checkpoint_error(dataset, t
         load_checkpoint(tmp_path / 'bad.pt')
 
 
+def test_the_shipped_nidm_may_brake_as_hard_as_its_world_lets_any_vehicle():
+    """At the authors' clip of ±6 m/s², NIDM's late-braking followers collided where the world allows 9 m/s²."""
+    from nidm_ros.nodes.model_files import shipped_model_path
+
+    policy, info = load_checkpoint(shipped_model_path('nidm'))
+    assert policy.config.accel_clip >= info.sim_config.vehicles.braking_limit
+
+
 def test_a_damaged_copy_never_loads_as_a_different_model(tmp_path):
     """30 copies of the shipped nidm.pt with 20 flipped bytes each: refused, or exactly the original weights."""
     import numpy as np
