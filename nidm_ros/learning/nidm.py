@@ -317,8 +317,10 @@ class LatentRolloutPolicy(DriverPolicy):
             total = total + config.score_weight * terms['score']
             theta, scale = self.idm_parameters(state), self.parameter_scale()
             if theta is not None and scale is not None:
-                terms['theta_spread'] = parameter_spread(theta.view(len(h_x), samples, -1), scale)  # (B, K, 5)
-                total = total - config.theta_spread_weight * terms['theta_spread']
+                theta = theta.view(len(h_x), samples, -1)  # (B, K, 5)
+                terms['theta_spread'] = parameter_spread(theta, scale)
+                emphasis = torch.tensor(config.theta_spread_emphasis, dtype=theta.dtype)  # (5,) ones: the mean
+                total = total - config.theta_spread_weight * parameter_spread(theta, scale, emphasis)
         return {'loss': total, **terms, 'kl': kl}
 
     @torch.no_grad()

@@ -18,12 +18,14 @@ The rollout loss (`RolloutLossConfig` says which terms) is, on standardized targ
 - the KL, the mean over latent dimensions of KL(Q(Z|h_x,h_y) ‖ P(Z|h_x)) (the authors' reduction,
   which is what their β = 0.02 was tuned for);
 - a small bonus on the spread of the K samples' θ_IDM (each parameter's std over the samples as a
-  share of its range), which keeps the decoded parameters from collapsing onto one value.
+  share of its range, averaged over the parameters with the factors `theta_spread_emphasis`, all
+  ones by default), which keeps the decoded parameters from collapsing onto one value.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 from typing import Any, Callable, cast, NamedTuple, Sequence
 
 import torch
@@ -37,6 +39,7 @@ from nidm_ros.learning.batches import Batch, WindowData
 from nidm_ros.learning.policy import DriverPolicy
 from nidm_ros.learning.scene import FeatureScaler, integrate, with_ego_state
 from nidm_ros.learning.scores import energy_score, fair_crps
+from nidm_ros.sim.config import IDM_PARAMETERS
 
 _POSITION, _SPEED, _PREV_ACCEL = CH['ego_position'], CH['ego_speed'], CH['ego_prev_accel']
 SCORES = ('crps', 'energy', 'none')
@@ -59,6 +62,9 @@ class RolloutLossConfig(Validated):
     prior_rollout_fraction, prior) rollout beside the score."""
     theta_spread_weight: float = 0.01
     """w_θ, the bonus on the spread of the K samples' θ_IDM (models with an IDM layer)."""
+    theta_spread_emphasis: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0, 1.0)
+    """Each θ_IDM parameter's factor on w_θ, in IDM_PARAMETERS order (v_des, T, d_min, a_max, b_max): the bonus
+    is w_θ times the mean over the parameters of factor × spread (all ones: every parameter alike)."""
     leader_rollout: bool = False
     """Roll the K scored samples out behind predicted leaders: where a window's leader is itself a
     predicted driver throughout, that leader is first rolled out from its own window (K prior
@@ -72,6 +78,10 @@ class RolloutLossConfig(Validated):
             raise ConfigError(f'rollout loss: a score needs prior_samples >= 2, got {self.prior_samples}')
         if not self.score_weight >= 0 or not self.theta_spread_weight >= 0:
             raise ConfigError('rollout loss: score_weight and theta_spread_weight must be >= 0')
+        if len(self.theta_spread_emphasis) != len(IDM_PARAMETERS) or not all(
+                math.isfinite(f) and f >= 0 for f in self.theta_spread_emphasis):
+            raise ConfigError(f'rollout loss: theta_spread_emphasis needs {len(IDM_PARAMETERS)} finite factors >= 0 '
+                              f"({', '.join(IDM_PARAMETERS)}), got {self.theta_spread_emphasis!r}")
         if self.leader_rollout and self.score == 'none':
             raise ConfigError('rollout loss: leader_rollout rolls out the scored samples; it needs a score')
         if self.score == 'none' and not self.huber_rollout:
@@ -252,15 +262,18 @@ def sample_score(result: Rollout, batch: Batch, context: LossContext, samples: i
     return energy_score(trajectories, truth).mean() / (2 * steps) ** 0.5
 
 
-def parameter_spread(parameters: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+def parameter_spread(parameters: torch.Tensor, scale: torch.Tensor,
+                     factors: torch.Tensor | None = None) -> torch.Tensor:
     """
     Mean spread of K sampled parameter vectors: each parameter's std over the samples over its scale.
 
     :param parameters: (B, K, P) sampled parameters (e.g. θ_IDM).
     :param scale: (P,) each parameter's scale (e.g. the width of its range), in its unit.
+    :param factors: (P,) each parameter's weight in the mean (None: all ones).
     :return: a scalar, dimensionless.
     """
-    return (parameters.std(dim=1) / scale).mean()  # (B, P) -> ()
+    spread = parameters.std(dim=1) / scale  # (B, P)
+    return (spread if factors is None else spread * factors).mean()
 
 
 class Objective(nn.Module):

@@ -1,6 +1,7 @@
 """The rollout loss's configuration, its sampled score and its θ spread bonus, and the train flags that set them."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -76,6 +77,33 @@ def test_parameter_spread_is_the_std_over_samples_in_units_of_the_scale():
     assert float(parameter_spread(samples, torch.tensor([2.0, 5.0]))) == pytest.approx(2 ** 0.5 / 2 / 2)
 
 
+def test_a_parameter_without_emphasis_gets_no_push_to_spread_from_the_bonus(
+        short_dataset, short_data, short_score_context):
+    """With b_max's factor 0 the bonus is the mean of the other four's spreads: b_max's samples feel none of it."""
+    policy = build_policy('nidm', tiny_config('nidm', short_dataset), short_dataset.scaler).eval()
+    batch = short_data.batch(short_data.train_index[:16])
+    losses = {}
+    for emphasis in ((1.0, 1.0, 1.0, 1.0, 1.0), (2.0, 2.0, 1.0, 1.0, 0.0)):
+        config = RolloutLossConfig(theta_spread_weight=0.5, theta_spread_emphasis=emphasis)
+        torch.manual_seed(4)
+        with torch.no_grad():
+            losses[emphasis] = policy.loss(batch, dataclasses.replace(short_score_context, rollout_loss=config))
+    plain, emphasized = losses.values()
+    assert float(plain['theta_spread']) == pytest.approx(float(emphasized['theta_spread']))  # the same samples
+    assert float(plain['loss']) != pytest.approx(float(emphasized['loss']))
+    samples = torch.tensor([[[1.0, 1.0, 1.0, 1.0, 0.0], [3.0, 1.0, 1.0, 1.0, 9.0]]], requires_grad=True)  # (1, 2, 5)
+    bonus = parameter_spread(samples, torch.ones(5), torch.tensor([2.0, 2.0, 1.0, 1.0, 0.0]))
+    bonus.backward()
+    assert float(bonus) == pytest.approx(2.0 * 2 ** 0.5 / 5)
+    assert float(samples.grad[..., 4].abs().sum()) == 0.0 and float(samples.grad[..., 0].abs().sum()) > 0
+
+
+@pytest.mark.parametrize('emphasis', [(1.0, 1.0), (1.0, 1.0, 1.0, 1.0, -1.0), (1.0, 1.0, 1.0, 1.0, math.nan)])
+def test_a_theta_spread_emphasis_needs_five_finite_factors_of_at_least_zero(emphasis):
+    with pytest.raises(ConfigError, match='theta_spread_emphasis'):
+        RolloutLossConfig(theta_spread_emphasis=emphasis)
+
+
 def test_the_energy_score_recipe_with_huber_terms_has_every_term(short_dataset, short_data, short_score_context):
     policy = build_policy('nidm', tiny_config('nidm', short_dataset), short_dataset.scaler).train()
     context = dataclasses.replace(short_score_context, rollout_loss=RolloutLossConfig(score='energy',
@@ -95,18 +123,23 @@ def test_train_flags_set_the_rollout_loss_and_refuse_bad_values(dataset_path, da
                                           'projection_hidden': 8, 'attention_hidden': 8}.items()]
     code = main(['train', '--model', 'nidm', '--dataset', str(dataset_path), '--out', str(out), '--epochs', '1',
                  '--max-steps', '1', '--batch-size', '16', '--prior-samples', '3', '--score', 'energy',
-                 '--huber-rollout', 'true', '--no-progress', *tiny])
+                 '--huber-rollout', 'true', '--theta-spread-emphasis', '2,2,1,1,0', '--no-progress', *tiny])
     assert code == 0
     _, info = load_checkpoint(out)
     assert info.train_config['rollout_loss'] == dict(dataclasses.asdict(RolloutLossConfig()), prior_samples=3,
-                                                     score='energy', huber_rollout=True)
+                                                     score='energy', huber_rollout=True,
+                                                     theta_spread_emphasis=[2.0, 2.0, 1.0, 1.0, 0.0])  # as JSON
+    assert TrainConfig.of_mapping(info.train_config).rollout_loss.theta_spread_emphasis == (2.0, 2.0, 1.0, 1.0, 0.0)
     command = ['train', '--model', 'nidm', '--dataset', str(dataset_path), '--out', str(tmp_path / 'x.pt')]
-    for flags in (['--prior-samples', '1'], ['--score', 'brier']):
+    for flags in (['--prior-samples', '1'], ['--score', 'brier'], ['--theta-spread-emphasis', '1,1']):
         capsys.readouterr()
         assert main(command + flags) == 2 and 'rollout loss' in capsys.readouterr().err
     with pytest.raises(SystemExit) as refused:  # argparse's own exit for a flag it cannot parse
         main(command + ['--huber-rollout', 'maybe'])
     assert refused.value.code == 2 and 'expected true or false' in capsys.readouterr().err
+    with pytest.raises(SystemExit) as refused:
+        main(command + ['--theta-spread-emphasis', '1,x,1,1,1'])
+    assert refused.value.code == 2 and 'expected comma-separated numbers' in capsys.readouterr().err
     assert not (tmp_path / 'x.pt').exists()
 
 
