@@ -91,6 +91,8 @@ class DatasetConfig(Validated):
         """Raise ConfigError for sizes that make no window."""
         if self.episodes < 2:
             raise ConfigError('dataset.episodes: need at least 2 episodes (one per split)')
+        if self.seed < 0 or self.split_seed < 0:
+            raise ConfigError(f'dataset: seed and split_seed must be >= 0, got {self.seed} and {self.split_seed}')
         if self.history_steps < 1 or self.future_steps < 1:
             raise ConfigError('dataset: history_steps and future_steps must be positive')
         if not 0.0 < self.train_fraction < 1.0:

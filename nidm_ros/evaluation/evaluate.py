@@ -101,6 +101,8 @@ class EvaluationConfig(Validated):
             raise ConfigError(f'unknown model(s) {unknown}; known: {", ".join(MODEL_ORDER)}')
         if TRAINING_SEED in self.seeds or not self.seeds:
             raise ConfigError(f'seeds: give at least one, never the training seed {TRAINING_SEED}')
+        if any(seed < 0 for seed in self.seeds):
+            raise ConfigError(f'seeds must be >= 0, got {" ".join(map(str, self.seeds))}')
         bad = [s for s in self.scenarios if s not in SCENARIOS] + [p for p in self.protocols if p not in PROTOCOLS]
         if bad or not self.scenarios or not self.protocols:
             raise ConfigError(f'unknown scenario(s) or protocol(s) {bad}; scenarios: {", ".join(SCENARIOS)}; '
@@ -113,6 +115,9 @@ class EvaluationConfig(Validated):
         if self.trajectories < 2 or self.samples < 2 or self.horizon_steps < 100 or self.workers < 1:
             raise ConfigError('need trajectories >= 2, samples >= 2 (the calibration needs two), '
                               'horizon_steps >= 100 (the 10 s horizon) and workers >= 1')
+        if self.resamples < 1 or self.service_episodes < 1 or self.service_stride < 1:
+            raise ConfigError(f'need resamples >= 1, service_episodes >= 1 and service_stride >= 1, got '
+                              f'{self.resamples}, {self.service_episodes} and {self.service_stride}')
         return self
 
 

@@ -22,6 +22,20 @@ def test_the_training_seed_and_unknown_names_are_refused():
         EvaluationConfig(scenarios=('rain',))
 
 
+@pytest.mark.parametrize('argv, words', [
+    (['--seeds', '-3'], 'seeds must be >= 0'),
+    (['--resamples', '0'], 'resamples >= 1'),
+    (['--service-episodes', '0'], 'service_episodes >= 1'),
+    (['--service-stride', '0'], 'service_stride >= 1'),
+])
+def test_seeds_and_sizes_no_run_can_use_are_a_one_line_error_before_any_job(argv, words, tmp_path, capsys):
+    from nidm_ros.cli import main
+    assert main(['evaluate', '--out', str(tmp_path / 'results.md'), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith('nidm evaluate: error:') and words in err and 'Traceback' not in err
+    assert not (tmp_path / 'results.md').exists()
+
+
 def test_every_protocol_seed_and_model_is_a_job_and_the_anchor_runs_the_closed_loops():
     jobs = plan_jobs(EvaluationConfig(**{**TINY, 'scenarios': ('default', 'dense')}))
     closed = {(j.scenario, j.seed, j.model) for j in jobs if j.protocol == 'closed_loop'}

@@ -34,14 +34,24 @@ def test_zero_episodes_is_an_error():
         simulate(SimConfig(), seed=0, episodes=0)
 
 
+def test_a_negative_seed_or_episode_index_is_an_error():
+    with pytest.raises(ConfigError, match='must be >= 0'):
+        simulate(SimConfig(), seed=-1, episodes=1)
+    with pytest.raises(ConfigError, match='must be >= 0'):
+        simulate(SimConfig(), seed=0, episodes=[-2])
+
+
 @pytest.mark.parametrize('argv', [
     ['simulate', '--set', 'scenario.vehicle_length=-1'],
     ['simulate', '--set', 'scenario.vehicle_counts=[0]'],
     ['simulate', '--set', 'nope=1'],
     ['simulate', '--episodes', '0'],
     ['simulate', '--config', '/nonexistent.json'],
+    ['plot-episode', '--seed', '-1', '--out', '/nonexistent/episode.png'],
+    ['dataset', '--seed', '-1', '--out', '/nonexistent/dataset.npz'],
+    ['dataset', '--split-seed', '-1', '--out', '/nonexistent/dataset.npz'],
 ])
 def test_cli_reports_bad_configuration_with_exit_code_2(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.startswith('nidm simulate: error:') and 'Traceback' not in err
+    assert err.startswith(f'nidm {argv[0]}: error:') and 'Traceback' not in err
