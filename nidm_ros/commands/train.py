@@ -105,6 +105,11 @@ def run(args: argparse.Namespace) -> int:
                        dataset_path=args.dataset)
     except TrainingError as error:
         raise CommandError(str(error)) from None
+    except RuntimeError as error:  # torch's CPU allocator refuses a tensor larger than the machine
+        if "can't allocate memory" not in str(error):
+            raise
+        raise CommandError(f'training ran out of memory ({str(error).splitlines()[-1].strip()}); lower --batch-size '
+                           'or --prior-samples (nothing was written)') from None
     if int(os.environ.get('RANK', '0')) == 0:
         print(f'{args.model}: best validation loss {result.best_val_loss:.4f} at epoch {result.best_epoch}, '
               f'{result.steps} steps in {result.seconds / 60:.1f} min -> {result.checkpoint}')

@@ -130,6 +130,8 @@ class CVAEConfig:
     def __post_init__(self) -> None:
         if not self.prior_temperature > 0.0:
             raise ConfigError(f'cvae: prior_temperature must be > 0, got {self.prior_temperature}')
+        if not 0.0 <= self.prior_rollout_fraction <= 1.0:
+            raise ConfigError(f'cvae: prior_rollout_fraction must be in [0, 1], got {self.prior_rollout_fraction}')
 
 
 # ----------------------------------------------------------------------------------------------

@@ -121,6 +121,10 @@ class NIDMConfig:
             raise ConfigError(f'nidm: prior_temperature must be > 0, got {self.prior_temperature}')
         if not (self.merger_logit_noise >= 0.0 and math.isfinite(self.merger_logit_noise)):
             raise ConfigError(f'nidm: merger_logit_noise must be finite and ≥ 0, got {self.merger_logit_noise}')
+        if not self.accel_clip > 0.0:
+            raise ConfigError(f'nidm: accel_clip must be > 0, got {self.accel_clip}')
+        if not 0.0 <= self.prior_rollout_fraction <= 1.0:
+            raise ConfigError(f'nidm: prior_rollout_fraction must be in [0, 1], got {self.prior_rollout_fraction}')
 
 
 # ----------------------------------------------------------------------------------------------

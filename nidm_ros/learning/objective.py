@@ -42,6 +42,8 @@ from nidm_ros.learning.scores import energy_score, fair_crps
 from nidm_ros.sim.config import IDM_PARAMETERS
 
 _POSITION, _SPEED, _PREV_ACCEL = CH['ego_position'], CH['ego_speed'], CH['ego_prev_accel']
+MAX_PRIOR_SAMPLES = 256
+"""The most rollouts per training window (the recipe scores 8; 16 changed nothing, models/README.md)."""
 SCORES = ('crps', 'energy', 'none')
 """The scoring rules a rollout loss can use ('none': no sampled rollouts)."""
 
@@ -76,6 +78,9 @@ class RolloutLossConfig(Validated):
             raise ConfigError(f"rollout loss: score must be one of {', '.join(SCORES)}, got {self.score!r}")
         if self.score != 'none' and self.prior_samples < 2:
             raise ConfigError(f'rollout loss: a score needs prior_samples >= 2, got {self.prior_samples}')
+        if self.prior_samples > MAX_PRIOR_SAMPLES:
+            raise ConfigError(f'rollout loss: prior_samples must be at most {MAX_PRIOR_SAMPLES} (every window rolls '
+                              f'out K samples and the score compares them in pairs), got {self.prior_samples}')
         if not self.score_weight >= 0 or not self.theta_spread_weight >= 0:
             raise ConfigError('rollout loss: score_weight and theta_spread_weight must be >= 0')
         if len(self.theta_spread_emphasis) != len(IDM_PARAMETERS) or not all(

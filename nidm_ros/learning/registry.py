@@ -6,6 +6,8 @@ Training, checkpoints and the CLI go through this table only, so adding a model 
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Any, Mapping
 
 from nidm_ros.configuration import ConfigError, from_mapping, to_mapping
@@ -92,4 +94,26 @@ def build_policy(name: str, config: Any, scaler: Scaler) -> DriverPolicy:
         config = config_from_dict(config_class, config)
     if not isinstance(config, config_class):
         raise ConfigError(f'{name}: expected a {config_class.__name__}, got {type(config).__name__}')
+    check_sizes(name, config)
     return policy_class(config, scaler)
+
+
+ZERO_ALLOWED = ('hidden_layers',)
+"""Integer fields of a model configuration that may be 0 (an MLP without hidden layers is linear)."""
+
+
+def check_sizes(name: str, config: Any) -> None:
+    """
+    Raise ConfigError where a number of a model configuration cannot build the model.
+
+    A size below 1 (ZERO_ALLOWED: below 0), or a constant that is negative or not finite; each configuration
+    checks its own further bounds.
+    """
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, bool):
+            continue
+        if isinstance(value, int) and value < (0 if f.name in ZERO_ALLOWED else 1):
+            raise ConfigError(f'{name}: {f.name} must be >= {0 if f.name in ZERO_ALLOWED else 1}, got {value}')
+        if isinstance(value, float) and not (math.isfinite(value) and value >= 0.0):
+            raise ConfigError(f'{name}: {f.name} must be a finite number >= 0, got {value}')

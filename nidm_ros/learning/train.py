@@ -106,6 +106,9 @@ class TrainConfig(Validated):
             raise ConfigError('train: threads must be >= 1; kl_warmup_steps, max_steps, prior_val_windows >= 0')
         if self.val_windows < 0:
             raise ConfigError('train: val_windows must be >= 0')
+        if not self.huber_delta > 0 or not self.grad_clip >= 0:
+            raise ConfigError(f'train: need huber_delta > 0 and grad_clip >= 0 (0: no clipping), got '
+                              f'{self.huber_delta} and {self.grad_clip}')
         if not 0.0 <= self.calibration_holdout < 1.0:
             raise ConfigError('train: calibration_holdout must be in [0, 1)')
         if not self.early_window_weight > 0 or self.early_window_steps < 0:
@@ -222,13 +225,14 @@ def train(model_name: str, data: WindowData, out: str | Path, config: TrainConfi
     policy = build_policy(model_name, model_config, dataset.scaler)
     if config.init:
         _start_from(policy, config.init, model_name, model_config, dataset.scaler)
+    n_train = len(data.train_index)
+    local_batch, steps_per_epoch, total_steps = _schedule(config, n_train, world)
+    _memory_check(policy, config, min(local_batch, n_train), data.future_steps)
     objective = Objective(policy)
     model = DistributedDataParallel(objective) if world > 1 else objective
     torch.manual_seed(config.seed + 1 + rank)  # latent draws differ between processes
     optimizer = torch.optim.Adam(policy.parameters(), lr=config.learning_rate)
     context = LossContext.of_data(data, huber_delta=config.huber_delta, rollout_loss=config.rollout_loss)
-    n_train = len(data.train_index)
-    local_batch, steps_per_epoch, total_steps = _schedule(config, n_train, world)
     prior_index = val_index[:config.prior_val_windows]
 
     paths = _curve_paths(out)
@@ -438,6 +442,37 @@ def _nothing_trained(model_name: str, epoch_rows: list[dict[str, float]], out: P
 
 class TrainingError(RuntimeError):
     """Training ran but produced nothing usable (e.g. the losses were never finite)."""
+
+
+ROLLOUT_BYTES_PER_ROW_STEP = 3_300
+"""Memory that training holds per rolled-out row and future step of NIDM's shipped configuration, gradients
+included: measured as the growth of the peak RSS of `nidm train` with batch × K from 2,048 to 16,384 rows
+(about 160 kB per row over 50 steps). An estimate for the other rollout models' sizes too [B]."""
+
+
+def _memory_check(policy: Any, config: TrainConfig, local_batch: int, future_steps: int) -> None:
+    """Refuse a batch whose closed-loop rollouts would not fit in the memory the machine has free (TrainingError)."""
+    if not isinstance(policy, LatentRolloutPolicy):
+        return  # the one-step likelihoods of the other models hold one window's history per row
+    loss = config.rollout_loss
+    rows = local_batch * ((loss.prior_samples if loss.samples_rolled_out else 0) + (1 if loss.huber_rollout else 0))
+    need, free = rows * future_steps * ROLLOUT_BYTES_PER_ROW_STEP, available_memory()
+    if free is not None and need > 0.8 * free:
+        raise TrainingError(f'a batch of {local_batch} windows x {rows // local_batch} rollouts needs about '
+                            f'{need / 1e9:.1f} GB for its rollouts and {free / 1e9:.1f} GB are free; lower '
+                            '--batch-size or --prior-samples')
+
+
+def available_memory() -> int | None:
+    """Bytes the machine has available now (Linux's MemAvailable), or None where that cannot be read."""
+    try:
+        with open('/proc/meminfo') as meminfo:
+            for line in meminfo:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
 
 
 def _sha256(path: str | Path) -> str:

@@ -288,3 +288,30 @@ def test_a_training_record_from_before_the_merged_car_weight_reads_as_weight_one
     assert TrainConfig.of_mapping(record).merged_car_window_weight == 5.0
     del record['merged_car_window_weight']  # as models/cvae.pt's train_config, written before the field
     assert TrainConfig.of_mapping(record).merged_car_window_weight == 1.0
+
+
+def test_a_batch_whose_rollouts_cannot_fit_in_free_memory_is_refused_before_training(
+        dataset_path, tmp_path, capsys, monkeypatch):
+    import nidm_ros.learning.train as training
+    monkeypatch.setattr(training, 'available_memory', lambda: 64 * 1024 ** 2)  # 64 MiB free
+    out = tmp_path / 'nidm.pt'
+    command = ['train', '--model', 'nidm', '--dataset', str(dataset_path), '--out', str(out), '--max-steps', '1',
+               '--no-progress', *[f'--set={k}={v}' for k, v in TINY['nidm'].items()]]
+    assert main(command + ['--batch-size', '512', '--prior-samples', '64']) == 2
+    err = capsys.readouterr().err
+    assert 'lower --batch-size or --prior-samples' in err and 'Traceback' not in err and not out.exists()
+    monkeypatch.setattr(training, 'available_memory', lambda: None)  # unknown: no refusal
+    assert main(command + ['--batch-size', '4', '--prior-samples', '2']) == 0 and out.exists()
+
+
+@pytest.mark.parametrize('model, setting, words', [
+    ('mlp', 'hidden=-3', 'hidden must be >= 1'), ('mlp', 'hidden_layers=-1', '>= 0'),
+    ('cvae', 'kl_weight=-1', 'kl_weight must be a finite number >= 0'),
+    ('nidm', 'accel_clip=0', 'accel_clip must be > 0'), ('nidm', 'prior_rollout_fraction=3', 'in [0, 1]'),
+])
+def test_a_model_setting_that_cannot_build_or_train_it_is_a_one_line_error(
+        model, setting, words, dataset_path, tmp_path, capsys):
+    assert main(['train', '--model', model, '--dataset', str(dataset_path), '--out', str(tmp_path / 'm.pt'),
+                 '--set', setting]) == 2
+    err = capsys.readouterr().err
+    assert words in err and 'Traceback' not in err
