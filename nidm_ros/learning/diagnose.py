@@ -47,6 +47,9 @@ from nidm_ros.learning.train import TrainConfig
 from nidm_ros.sim.config import IDM_PARAMETERS
 
 HORIZONS_S = (1.0, 3.0, 5.0)
+BYTES_PER_ROW = 7_000
+"""Memory a diagnosis holds per rolled-out row (window × sample, 50 steps, no gradients): the growth of the peak RSS
+of `nidm diagnose models/nidm.pt` from 3000 × 10 to 3000 × 40 rows [B]."""
 THETA_LEVEL = 0.9
 """Nominal level of the central θ_IDM interval whose coverage is reported."""
 

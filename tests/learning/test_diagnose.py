@@ -77,6 +77,9 @@ def test_the_diagnose_command_reports_calibration_on_the_held_out_windows(datase
     scored = json.loads(both.read_text())
     assert scored[str(out)] == result and set(scored) == {str(out), str(held_out)}
     assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--samples', '0']) == 2
+    capsys.readouterr()
+    assert nidm(['diagnose', str(out), '--dataset', str(dataset_path), '--samples', '100000000']) == 2  # 2 PB
+    assert 'lower --windows or --samples' in capsys.readouterr().err
     assert nidm(['diagnose', str(tmp_path / 'none.pt'), '--dataset', str(dataset_path)]) == 2
 
 
