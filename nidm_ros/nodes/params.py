@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
+import difflib
 from functools import lru_cache
 import inspect
 import math
@@ -250,3 +251,23 @@ def require(owner: str, name: str, value: float, low: float, high: float, unit: 
 
 
 __all__ = ['ConfigParameters', 'coerce', 'declare_config', 'field_docs', 'require', 'scalar_fields']
+
+
+def unknown_parameters(node: Any) -> list[str]:
+    """Return the parameters that `--ros-args -p` (or a parameter file) gave the node and that it never declared."""
+    overrides = getattr(node, '_parameter_overrides', {})  # rclpy's record of them, as read before declaring
+    return sorted(name for name in overrides if not node.has_parameter(name))
+
+
+def warn_unknown_parameters(node: Any) -> None:
+    """
+    Log a warning for every parameter the node was given but does not have.
+
+    A misspelt name (`sample` for `samples`) would otherwise leave the default in force without a word. It is a
+    warning, not an error: a parameter file shared by several nodes (`/**:`) gives each node the others' too.
+    """
+    known = list(node._parameters)
+    for name in unknown_parameters(node):
+        close = difflib.get_close_matches(name, known, n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ''
+        node.get_logger().warning(f"ignoring parameter '{name}': {node.get_name()} has none of that name{hint}")

@@ -10,6 +10,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from nidm_ros.nodes.params import warn_unknown_parameters
 from nidm_ros.nodes.transport import use_large_message_profile
 
 
@@ -44,6 +45,7 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
     code = 0
     try:
         node = make_node()
+        warn_unknown_parameters(node)
         finished = getattr(node, 'finished', None)
         if finished is not None:
             rclpy.spin_until_future_complete(node, finished)

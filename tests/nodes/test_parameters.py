@@ -108,6 +108,14 @@ def test_parameters_that_would_break_a_node_end_it_with_one_line_and_exit_code_2
     assert len(started.output.strip().splitlines()) == 1, started.output
 
 
+def test_a_misspelt_parameter_is_named_in_a_warning_and_the_node_runs_on(start_node):
+    simulator = start_node('simulator', rate=5.0, real_time_factr=0.0, episodes=1, steps=5)
+    simulator.wait_for_output('episode 0')
+    assert "ignoring parameter 'rate': simulator has none of that name" in simulator.output, simulator.output
+    assert "ignoring parameter 'real_time_factr'" in simulator.output and "did you mean 'real_time_factor'?" in \
+        simulator.output, simulator.output
+
+
 @pytest.mark.parametrize('arguments', [['-p', 'bag:='], ['-p', 'nonsense']])
 def test_unparsable_ros_arguments_end_a_node_with_one_line_and_exit_code_2(start_node, arguments):
     from tests.nodes.helpers import ros2
