@@ -14,7 +14,7 @@ Examples
   nidm demo
   nidm demo --episodes 5 --rate 20 --model cvae
   nidm demo --world sumo                                          # SUMO's traffic, the same pipeline
-  nidm demo --bag recordings/sample --episodes 2 --samples 5 --rate 5   # regenerate the sample recording
+  nidm demo --bag recordings/sample --overwrite --episodes 2 --samples 5 --rate 5   # regenerate the sample
 
 """
 
@@ -46,7 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--samples', type=int, default=20, help='K, samples per vehicle (default 20)')
     parser.add_argument('--out', type=Path, default=Path('runs/demo'),
                         help='folder for the node logs and the analysis (default runs/demo)')
-    parser.add_argument('--bag', type=Path, default=None, help='bag folder to record (default OUT/bag; replaced)')
+    parser.add_argument('--bag', type=Path, default=None,
+                        help='bag folder to record (default OUT/bag, replaced at every run); an existing one is '
+                             'replaced only with --overwrite')
+    parser.add_argument('--overwrite', action='store_true', help='replace the existing bag folder given with --bag')
 
 
 def environment() -> dict[str, str]:
@@ -73,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
         checkpoint = resolve_checkpoint(args.model, args.checkpoint)
     except FileNotFoundError as error:
         raise CommandError(f'{error}; train it with `nidm train --model {args.model}` or pass --checkpoint') from None
+    if args.bag is not None and args.bag.exists() and not args.overwrite:
+        raise CommandError(f'--bag {args.bag} exists; pass --overwrite to replace it (its recording is lost then)')
     out = args.out
     logs = out / 'logs'
     logs.mkdir(parents=True, exist_ok=True)

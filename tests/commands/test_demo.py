@@ -57,3 +57,12 @@ def test_bad_input_is_one_line_and_exit_2_before_any_node_starts(tmp_path, argum
     assert done.returncode == 2, done.stdout + done.stderr
     assert words in done.stderr and 'Traceback' not in done.stderr, done.stderr
     assert 'started' not in done.stdout
+
+
+def test_an_existing_bag_is_never_replaced_without_overwrite(tmp_path):
+    bag = tmp_path / 'my_drive'
+    bag.mkdir()
+    (bag / 'metadata.yaml').write_text('kept')
+    done = nidm('demo', '--bag', str(bag), '--out', str(tmp_path / 'demo'), timeout=120)
+    assert done.returncode == 2 and 'pass --overwrite to replace it' in done.stderr, done.stdout + done.stderr
+    assert 'started' not in done.stdout and (bag / 'metadata.yaml').read_text() == 'kept'
