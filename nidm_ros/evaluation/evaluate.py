@@ -297,6 +297,8 @@ def evaluate(config: EvaluationConfig, progress: bool = True) -> dict[str, Any]:
     started = time.perf_counter()
     for name in config.models:
         load_model(config, name)  # a missing or broken checkpoint fails here, before any work
+    for scenario in config.scenarios:
+        world_of(config, scenario).validate()  # and so does a bad --set, before the workers start
     jobs = plan_jobs(config)
     bar = None
     if progress:
@@ -308,9 +310,11 @@ def evaluate(config: EvaluationConfig, progress: bool = True) -> dict[str, Any]:
             bar.set_postfix_str(f'{job.protocol}/{job.scenario} seed {job.seed} {job.model} {seconds:.1f} s')
             bar.update(1)
 
-    done = run_jobs(config, jobs, advance)
-    if bar is not None:
-        bar.close()
+    try:
+        done = run_jobs(config, jobs, advance)
+    finally:  # an error is then printed on a line of its own
+        if bar is not None:
+            bar.close()
     episodes = {scenario: {str(seed): select_episodes(world_of(config, scenario), ProtocolConfig(
         seed=seed, trajectories=config.trajectories)) for seed in config.seeds} for scenario in config.scenarios}
     return {'config': dataclasses.asdict(config), 'protocols': {p: PROTOCOLS[p] for p in config.protocols},

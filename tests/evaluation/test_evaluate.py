@@ -27,12 +27,13 @@ def test_the_training_seed_and_unknown_names_are_refused():
     (['--resamples', '0'], 'resamples >= 1'),
     (['--service-episodes', '0'], 'service_episodes >= 1'),
     (['--service-stride', '0'], 'service_stride >= 1'),
+    (['--models', 'nidm', '--set', 'nope=1'], "unknown configuration key 'nope'"),
 ])
 def test_seeds_and_sizes_no_run_can_use_are_a_one_line_error_before_any_job(argv, words, tmp_path, capsys):
     from nidm_ros.cli import main
     assert main(['evaluate', '--out', str(tmp_path / 'results.md'), *argv]) == 2
     err = capsys.readouterr().err
-    assert err.startswith('nidm evaluate: error:') and words in err and 'Traceback' not in err
+    assert err.startswith('nidm evaluate: error:') and words in err and 'Traceback' not in err  # before any bar
     assert not (tmp_path / 'results.md').exists()
 
 
