@@ -44,8 +44,11 @@ def run(args: argparse.Namespace) -> int:
     if not recording.scenes:
         raise CommandError(f'{args.bag}: no {SCENE_TYPE} messages; nothing to compare the predictions with')
     out = args.out or Path('runs') / 'analysis' / (Path(args.bag).resolve().name or 'bag')
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:  # a file of that name, or a folder it may not write in
+        raise CommandError(f'--out {out}: cannot make the folder ({error.strerror or error})') from None
     files = [] if args.no_plots else plot(analyses, out)
-    out.mkdir(parents=True, exist_ok=True)
     summary = {'bag': str(args.bag), 'scenes': len(recording.scenes), 'ground_truths': len(recording.truths),
                'episodes': len(recording.episodes), 'problems': list(recording.problems),
                'truncated': recording.truncated, 'truncation': truncation_text(recording),

@@ -135,9 +135,9 @@ def simulate(config: SimConfig, seed: int, episodes: int | Iterable[int], steps:
     indices = list(range(episodes)) if isinstance(episodes, int) else [int(k) for k in episodes]
     if not indices:
         raise ConfigError('simulate: no episodes requested')
-    if seed < 0 or min(indices) < 0:  # episode k spawns from SeedSequence([seed, k]), which takes neither below 0
-        raise ConfigError(f'simulate: the seed and the episode indices must be >= 0, got seed {seed}, '
-                          f'first episode {min(indices)}')
+    if seed < 0 or min(indices) < 0 or max(seed, max(indices)) >= 2 ** 63:  # SeedSequence([seed, k]); the log's int64
+        raise ConfigError(f'simulate: the seed and the episode indices must be 0 to 2^63 - 1, got seed {seed}, '
+                          f'episodes {min(indices)} to {max(indices)}')
     n_steps = config.scenario.steps if steps is None else int(steps)
     if n_steps <= 0:
         raise ConfigError(f'simulate: steps must be positive, got {n_steps}')

@@ -132,6 +132,15 @@ def test_the_command_prints_the_summary_and_draws_the_plots(tmp_path, log, capsy
         assert (tmp_path / 'out' / name).is_file()
 
 
+def test_an_out_that_is_a_file_is_a_one_line_error_and_the_file_stays(tmp_path, log, capsys):
+    bag = write_bag(tmp_path / 'bag', log)
+    taken = tmp_path / 'taken'
+    taken.write_text('mine')
+    assert main(['analyze', str(bag), '--out', str(taken)]) == 2
+    err = capsys.readouterr().err
+    assert 'cannot make the folder' in err and 'Traceback' not in err and taken.read_text() == 'mine'
+
+
 def test_a_cut_bag_is_analysed_and_said_to_be_cut(tmp_path, log, capsys):
     bag = write_bag(tmp_path / 'bag', log, cut=True)
     assert main(['analyze', str(bag), '--no-plots', '--out', str(tmp_path / 'out')]) == 0

@@ -34,11 +34,10 @@ def test_zero_episodes_is_an_error():
         simulate(SimConfig(), seed=0, episodes=0)
 
 
-def test_a_negative_seed_or_episode_index_is_an_error():
-    with pytest.raises(ConfigError, match='must be >= 0'):
-        simulate(SimConfig(), seed=-1, episodes=1)
-    with pytest.raises(ConfigError, match='must be >= 0'):
-        simulate(SimConfig(), seed=0, episodes=[-2])
+def test_a_seed_or_episode_index_outside_0_to_2_63_is_an_error():
+    for seed, episodes in ((-1, 1), (0, [-2]), (0, [2 ** 63]), (2 ** 64, 1)):
+        with pytest.raises(ConfigError, match='must be 0 to 2'):
+            simulate(SimConfig(), seed=seed, episodes=episodes)
 
 
 @pytest.mark.parametrize('argv', [
