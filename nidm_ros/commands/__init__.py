@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 
@@ -29,3 +30,20 @@ def _boolean(text: str) -> bool:
     if text.lower() in ('false', '0', 'no'):
         return False
     raise argparse.ArgumentTypeError(f'expected true or false, got {text!r}')
+
+
+def report_folders(report: Path, figures: Path | None) -> None:
+    """
+    Make the folders a report and its figures go to before any work, so that a run is never lost for its output.
+
+    :raises CommandError: where the report is a folder or a folder cannot be made (a file of that name, no right).
+    """
+    from nidm_ros.cli import CommandError
+
+    if report.is_dir():
+        raise CommandError(f'--out {report}: is a folder; name the report file')
+    for folder, flag in ((report.parent, '--out'), (figures or report.parent / 'figures', '--figures')):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise CommandError(f'{flag} {folder}: cannot make the folder ({error.strerror or error})') from None

@@ -94,3 +94,14 @@ def test_the_timing_table_has_a_fixed_order_whatever_order_the_jobs_ended_in():
     assert report.timing_section(ended) == report.timing_section(other)
     rows = [line.split(' | ')[:2] for line in report.timing_section(ended) if line.startswith('| closed_loop')]
     assert [model for _, model in rows] == [report.NAMES[m] for m in ('cvae', 'idm_filter', 'simulator')]
+
+
+def test_a_report_that_cannot_be_written_is_refused_before_any_job(tmp_path, capsys):
+    from nidm_ros.cli import main
+    taken = tmp_path / 'taken'
+    taken.write_text('mine')
+    for out, words in ((taken / 'results.md', 'cannot make the folder'), (tmp_path, 'is a folder')):
+        assert main(['evaluate', '--models', 'mlp', '--seeds', '5', '--out', str(out)]) == 2
+        err = capsys.readouterr().err
+        assert words in err and 'Traceback' not in err and 'job/s' not in err, err
+    assert taken.read_text() == 'mine'
