@@ -79,10 +79,26 @@ def plot_episode(log: EpisodeLog, config: SimConfig, path: Path, title: str = ''
     return path
 
 
+def check_output(path: Path) -> None:
+    """Refuse a figure path matplotlib cannot write (a folder, an unknown format, no folder); make its folder."""
+    from matplotlib.figure import Figure
+
+    formats = Figure().canvas.get_supported_filetypes()
+    if path.is_dir():
+        raise ConfigError(f'--out {path}: is a folder; name the figure file (e.g. {path / "episode.png"})')
+    if path.suffix.lower().lstrip('.') not in formats:
+        raise ConfigError(f"--out {path}: the file name must end in one of {', '.join('.' + f for f in formats)}")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ConfigError(f'--out {path}: cannot make its folder ({error.strerror or error})') from None
+
+
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.episode < 0:
         raise ConfigError('--episode must be non-negative')
-    log = simulate(config, args.seed, [args.episode])
+    log = simulate(config, args.seed, [args.episode])  # one episode, a second: bad seeds fail here, before any folder
+    check_output(args.out)
     print(f'wrote {plot_episode(log, config, args.out)}')
     return 0

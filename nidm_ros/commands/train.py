@@ -29,6 +29,7 @@ import argparse
 import dataclasses
 import os
 from pathlib import Path
+import tempfile
 from typing import Any
 
 import torch.distributed as dist
@@ -85,11 +86,25 @@ def _config_of_init(path: str, model_name: str) -> Any:
     return info.model_config
 
 
+def _check_writable(out: Path) -> None:
+    """Refuse, before any training, a checkpoint path that cannot be written (a run is never lost for its output)."""
+    if out.is_dir():
+        raise CommandError(f'--out {out}: is a folder; name the checkpoint file')
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f'.{out.name}.', suffix='.probe'):
+            pass
+    except OSError as error:
+        raise CommandError(f'--out {out}: cannot write there ({error.strerror or error})') from None
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         config = config_of_arguments(args)
     except ConfigError as error:
         raise CommandError(str(error)) from None
+    out = args.out or Path('models') / f'{args.model}.pt'
+    _check_writable(out)
     dataset = Dataset.load(args.dataset)
     data = WindowData(dataset)
     model_config = default_config(args.model, dataset.sim_config) if not config.init \
@@ -99,7 +114,6 @@ def run(args: argparse.Namespace) -> int:
             model_config = with_overrides(model_config, args.overrides)
         except ConfigError as error:
             raise CommandError(f'--set: {error}') from None
-    out = args.out or Path('models') / f'{args.model}.pt'
     try:
         result = train(args.model, data, out, config, model_config, progress=not args.no_progress,
                        dataset_path=args.dataset)

@@ -47,6 +47,8 @@ def test_a_seed_or_episode_index_outside_0_to_2_63_is_an_error():
     ['simulate', '--episodes', '0'],
     ['simulate', '--config', '/nonexistent.json'],
     ['plot-episode', '--seed', '-1', '--out', '/nonexistent/episode.png'],
+    ['plot-episode', '--out', '/'],  # a folder: matplotlib would write /.png and say it wrote /
+    ['plot-episode', '--out', '/nonexistent/episode.txt'],  # no format matplotlib writes
     ['dataset', '--seed', '-1', '--out', '/nonexistent/dataset.npz'],
     ['dataset', '--split-seed', '-1', '--out', '/nonexistent/dataset.npz'],
 ])
