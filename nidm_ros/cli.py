@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from typing import Any, Callable, Sequence
 
@@ -79,6 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f'nidm {args.command}: error: {error}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not interrupt the message with a traceback
         print(f'nidm {args.command}: interrupted', file=sys.stderr)
         return 130
 
