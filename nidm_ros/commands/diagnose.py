@@ -27,7 +27,7 @@ from nidm_ros.cli import CommandError
 from nidm_ros.data.dataset import Dataset
 from nidm_ros.learning.batches import WindowData
 from nidm_ros.learning.diagnose import BYTES_PER_ROW, diagnose, diagnosis_windows
-from nidm_ros.learning.train import available_memory
+from nidm_ros.learning.train import short_of_memory
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -47,8 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.windows < 1 or args.samples < 1:
         raise CommandError('--windows and --samples must be >= 1')
-    need, free = args.windows * args.samples * BYTES_PER_ROW, available_memory()
-    if free is not None and need > 0.8 * free:  # every window's samples are rolled out in one batch
+    need = args.windows * args.samples * BYTES_PER_ROW
+    free = short_of_memory(need)  # every window's samples are rolled out in one batch
+    if free is not None:
         raise CommandError(f'{args.windows} windows x {args.samples} samples need about {need / 1e9:.1f} GB and '
                            f'{free / 1e9:.1f} GB are free; lower --windows or --samples')
     torch.set_num_threads(1)

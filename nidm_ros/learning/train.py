@@ -456,11 +456,18 @@ def _memory_check(policy: Any, config: TrainConfig, local_batch: int, future_ste
         return  # the one-step likelihoods of the other models hold one window's history per row
     loss = config.rollout_loss
     rows = local_batch * ((loss.prior_samples if loss.samples_rolled_out else 0) + (1 if loss.huber_rollout else 0))
-    need, free = rows * future_steps * ROLLOUT_BYTES_PER_ROW_STEP, available_memory()
-    if free is not None and need > 0.8 * free:
+    need = rows * future_steps * ROLLOUT_BYTES_PER_ROW_STEP
+    free = short_of_memory(need)
+    if free is not None:
         raise TrainingError(f'a batch of {local_batch} windows x {rows // local_batch} rollouts needs about '
                             f'{need / 1e9:.1f} GB for its rollouts and {free / 1e9:.1f} GB are free; lower '
                             '--batch-size or --prior-samples')
+
+
+def short_of_memory(need: int) -> int | None:
+    """Return the bytes free where `need` bytes would take more than 80 % of them, else None (also where unknown)."""
+    free = available_memory()
+    return free if free is not None and need > 0.8 * free else None
 
 
 def available_memory() -> int | None:
