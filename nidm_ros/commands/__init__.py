@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+import tempfile
 from typing import Any
 
 
@@ -32,18 +33,43 @@ def _boolean(text: str) -> bool:
     raise argparse.ArgumentTypeError(f'expected true or false, got {text!r}')
 
 
-def report_folders(report: Path, figures: Path | None) -> None:
+def output_file(path: Path, what: str = '--out', suffixes: tuple[str, ...] = ()) -> Path:
     """
-    Make the folders a report and its figures go to before any work, so that a run is never lost for its output.
+    Check an output file before any work, so that a run is never lost for its output; make its folder.
 
-    :raises CommandError: where the report is a folder or a folder cannot be made (a file of that name, no right).
+    It must end in one of `suffixes` (any name where empty; so the name written is the name given), must not
+    be a folder, and its folder must exist or be creatable and take a file.
+
+    :raises ConfigError: saying what is wrong with the path.
     """
-    from nidm_ros.cli import CommandError
+    from nidm_ros.configuration import ConfigError
 
-    if report.is_dir():
-        raise CommandError(f'--out {report}: is a folder; name the report file')
-    for folder, flag in ((report.parent, '--out'), (figures or report.parent / 'figures', '--figures')):
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise CommandError(f'{flag} {folder}: cannot make the folder ({error.strerror or error})') from None
+    if suffixes and path.suffix not in suffixes:
+        raise ConfigError(f"{what} {path}: the file name must end in {' or '.join(suffixes)}")
+    if path.is_dir():
+        raise ConfigError(f'{what} {path}: is a folder; name a file in it')
+    output_folder(path.parent, what, path)
+    return path
+
+
+def output_folder(folder: Path, what: str = '--out', named: Path | None = None) -> Path:
+    """
+    Make an output folder before any work, and check that a file can be written in it.
+
+    :param named: the path the flag named, for the message (default: the folder).
+    :raises ConfigError: saying what is wrong (a file in the way, no right to write).
+    """
+    from nidm_ros.configuration import ConfigError
+
+    named = folder if named is None else named
+    existing = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if existing is not None and not existing.is_dir():
+        raise ConfigError(f'{what} {named}: {existing} is not a folder')
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix='.nidm-', suffix='.probe'):
+            pass
+    except OSError as error:
+        raise ConfigError(f'{what} {named}: cannot write in {folder} ({error.strerror or type(error).__name__})') \
+            from None
+    return folder

@@ -20,6 +20,7 @@ import json
 from pathlib import Path
 
 from nidm_ros.cli import CommandError
+from nidm_ros.commands import output_folder
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -44,10 +45,7 @@ def run(args: argparse.Namespace) -> int:
     if not recording.scenes:
         raise CommandError(f'{args.bag}: no {SCENE_TYPE} messages; nothing to compare the predictions with')
     out = args.out or Path('runs') / 'analysis' / (Path(args.bag).resolve().name or 'bag')
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:  # a file of that name, or a folder it may not write in
-        raise CommandError(f'--out {out}: cannot make the folder ({error.strerror or error})') from None
+    output_folder(out)
     files = [] if args.no_plots else plot(analyses, out)
     summary = {'bag': str(args.bag), 'scenes': len(recording.scenes), 'ground_truths': len(recording.truths),
                'episodes': len(recording.episodes), 'problems': list(recording.problems),

@@ -22,7 +22,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from nidm_ros.commands import report_folders
+from nidm_ros.commands import output_file, output_folder
 from nidm_ros.nodes.params import field_docs
 from nidm_ros.sumo.cross_world import CrossWorldConfig, LEARNED_MODELS
 
@@ -77,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
     from nidm_ros.sumo.report import write_report
 
     config = config_from_args(args)
-    report_folders(args.out, args.figures)
+    output_file(args.out)  # before any job: a run is never lost for its report
+    output_folder(args.figures or args.out.parent / 'figures', '--figures')
     result = cross_world(config)
     written = write_report(result, args.out, command_line(config, args.out), args.figures)
     for run_name, results in result['runs'].items():

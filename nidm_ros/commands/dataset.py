@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from nidm_ros.commands import flag_type
-from nidm_ros.commands.simulate import add_config_arguments, config_from_args, memory_check, output_file
+from nidm_ros.commands import flag_type, output_file
+from nidm_ros.commands.simulate import add_config_arguments, config_from_args, memory_check
 from nidm_ros.data.dataset import build_dataset, DatasetConfig
 from nidm_ros.sim.config import ConfigError
 
@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     sim_config = config_from_args(args).validate()
     config = DatasetConfig(**{f.name: getattr(args, f.name) for f in dataclasses.fields(DatasetConfig)}).validate()
-    output_file(args.out)
+    output_file(args.out, suffixes=('.npz',))
     memory_check(sim_config, sim_config.scenario.steps, config.episodes, '--episodes')
     started = time.perf_counter()
     dataset = build_dataset(config, sim_config, progress=True)

@@ -22,7 +22,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from nidm_ros.commands import report_folders
+from nidm_ros.commands import output_file, output_folder
 from nidm_ros.evaluation.evaluate import EvaluationConfig, MODEL_ORDER, PROTOCOLS
 from nidm_ros.evaluation.scenarios import SCENARIOS
 from nidm_ros.nodes.params import field_docs
@@ -82,7 +82,8 @@ def run(args: argparse.Namespace) -> int:
     from nidm_ros.evaluation.evaluate import evaluate, write_results
 
     config = config_from_args(args)
-    report_folders(args.out, args.figures)
+    output_file(args.out)  # before any job: a run is never lost for its report
+    output_folder(args.figures or args.out.parent / 'figures', '--figures')
     results = evaluate(config)
     written = write_results(results, config, args.out, command_line(config, args.out), args.figures)
     headline = results['groups'].get('closed_loop/default', {}).get('models', {})

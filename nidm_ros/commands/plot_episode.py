@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nidm_ros.commands import output_file
 from nidm_ros.commands.simulate import add_config_arguments, config_from_args
 from nidm_ros.sim.config import ConfigError, SimConfig
 from nidm_ros.sim.episodes import EpisodeLog, simulate
@@ -79,19 +80,11 @@ def plot_episode(log: EpisodeLog, config: SimConfig, path: Path, title: str = ''
     return path
 
 
-def check_output(path: Path) -> None:
-    """Refuse a figure path matplotlib cannot write (a folder, an unknown format, no folder); make its folder."""
+def figure_suffixes() -> tuple[str, ...]:
+    """Return the file name endings matplotlib can write ('.png', '.pdf', ...)."""
     from matplotlib.figure import Figure
 
-    formats = Figure().canvas.get_supported_filetypes()
-    if path.is_dir():
-        raise ConfigError(f'--out {path}: is a folder; name the figure file (e.g. {path / "episode.png"})')
-    if path.suffix.lower().lstrip('.') not in formats:
-        raise ConfigError(f"--out {path}: the file name must end in one of {', '.join('.' + f for f in formats)}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ConfigError(f'--out {path}: cannot make its folder ({error.strerror or error})') from None
+    return tuple('.' + name for name in Figure().canvas.get_supported_filetypes())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,6 +92,6 @@ def run(args: argparse.Namespace) -> int:
     if args.episode < 0:
         raise ConfigError('--episode must be non-negative')
     log = simulate(config, args.seed, [args.episode])  # one episode, a second: bad seeds fail here, before any folder
-    check_output(args.out)
+    output_file(args.out, suffixes=figure_suffixes())
     print(f'wrote {plot_episode(log, config, args.out)}')
     return 0

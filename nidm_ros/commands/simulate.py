@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 
+from nidm_ros.commands import output_file
 from nidm_ros.sim.config import ConfigError, parse_override, SimConfig, with_overrides
 from nidm_ros.sim.episodes import EpisodeLog
 from nidm_ros.sim.world import MERGED
@@ -87,32 +88,6 @@ def memory_check(config: SimConfig, steps: int, episodes: int, what: str) -> Non
                           f'{MEMORY_LIMIT / 1e9:.3g} GB limit; at most {fits} episodes fit')
 
 
-def output_file(path: Path, what: str = '--out') -> Path:
-    """
-    Check an output file before any work.
-
-    It must end in .npz (so the name written is the name given), must not be a folder, and its
-    folder must exist or be creatable.
-
-    :raises ConfigError: saying what is wrong with the path.
-    """
-    if path.suffix != '.npz':
-        raise ConfigError(f'{what} {path}: the file name must end in .npz')
-    if path.is_dir():
-        raise ConfigError(f'{what} {path}: is a folder; name a file in it, e.g. {path / "episodes.npz"}')
-    existing = next((p for p in path.parents if p.exists()), None)
-    if existing is not None and not existing.is_dir():
-        raise ConfigError(f'{what} {path}: {existing} is not a folder')
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise ConfigError(f'{what} {path}: cannot create the folder {path.parent} '
-                          f'({error.strerror or type(error).__name__})') from None
-    if not path.parent.is_dir():
-        raise ConfigError(f'{what} {path}: {path.parent} is not a folder')
-    return path
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--episodes', type=int, default=5, help='number of episodes (default 5)')
     parser.add_argument('--first-episode', type=int, default=0, help='index of the first episode')
@@ -156,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     if steps <= 0:
         raise ConfigError(f'--steps must be positive, got {steps}')
     if args.out is not None:
-        output_file(args.out)
+        output_file(args.out, suffixes=('.npz',))
         memory_check(config, steps, args.episodes, '--out')
     else:
         memory_check(config, steps, 1, 'one episode')

@@ -29,13 +29,12 @@ import argparse
 import dataclasses
 import os
 from pathlib import Path
-import tempfile
 from typing import Any
 
 import torch.distributed as dist
 
 from nidm_ros.cli import CommandError
-from nidm_ros.commands import flag_type
+from nidm_ros.commands import flag_type, output_file
 from nidm_ros.configuration import ConfigError, with_overrides
 from nidm_ros.data.dataset import Dataset
 from nidm_ros.learning.batches import WindowData
@@ -86,25 +85,13 @@ def _config_of_init(path: str, model_name: str) -> Any:
     return info.model_config
 
 
-def _check_writable(out: Path) -> None:
-    """Refuse, before any training, a checkpoint path that cannot be written (a run is never lost for its output)."""
-    if out.is_dir():
-        raise CommandError(f'--out {out}: is a folder; name the checkpoint file')
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out.parent, prefix=f'.{out.name}.', suffix='.probe'):
-            pass
-    except OSError as error:
-        raise CommandError(f'--out {out}: cannot write there ({error.strerror or error})') from None
-
-
 def run(args: argparse.Namespace) -> int:
     try:
         config = config_of_arguments(args)
     except ConfigError as error:
         raise CommandError(str(error)) from None
     out = args.out or Path('models') / f'{args.model}.pt'
-    _check_writable(out)
+    output_file(out)  # before any training
     dataset = Dataset.load(args.dataset)
     data = WindowData(dataset)
     model_config = default_config(args.model, dataset.sim_config) if not config.init \

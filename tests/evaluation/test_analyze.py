@@ -138,7 +138,7 @@ def test_an_out_that_is_a_file_is_a_one_line_error_and_the_file_stays(tmp_path, 
     taken.write_text('mine')
     assert main(['analyze', str(bag), '--out', str(taken)]) == 2
     err = capsys.readouterr().err
-    assert 'cannot make the folder' in err and 'Traceback' not in err and taken.read_text() == 'mine'
+    assert 'is not a folder' in err and 'Traceback' not in err and taken.read_text() == 'mine'
 
 
 def test_a_cut_bag_is_analysed_and_said_to_be_cut(tmp_path, log, capsys):

@@ -100,7 +100,7 @@ def test_a_report_that_cannot_be_written_is_refused_before_any_job(tmp_path, cap
     from nidm_ros.cli import main
     taken = tmp_path / 'taken'
     taken.write_text('mine')
-    for out, words in ((taken / 'results.md', 'cannot make the folder'), (tmp_path, 'is a folder')):
+    for out, words in ((taken / 'results.md', 'is not a folder'), (tmp_path, 'is a folder')):
         assert main(['evaluate', '--models', 'mlp', '--seeds', '5', '--out', str(out)]) == 2
         err = capsys.readouterr().err
         assert words in err and 'Traceback' not in err and 'job/s' not in err, err

@@ -320,7 +320,7 @@ def test_a_model_setting_that_cannot_build_or_train_it_is_a_one_line_error(
 def test_a_checkpoint_path_that_cannot_be_written_is_refused_before_training(dataset_path, tmp_path, capsys):
     taken = tmp_path / 'taken'
     taken.write_text('mine')
-    for out, words in ((tmp_path, 'is a folder'), (taken / 'mlp.pt', 'cannot write there')):
+    for out, words in ((tmp_path, 'is a folder'), (taken / 'mlp.pt', 'is not a folder')):
         assert main(['train', '--model', 'mlp', '--dataset', str(dataset_path), '--out', str(out),
                      '--no-progress']) == 2
         captured = capsys.readouterr()
