@@ -32,9 +32,27 @@ from nidm_ros.learning.policy import (
     HEAD_LINEAR,
     StepWeights,
 )
-from nidm_ros.sim import kernel as world
 from nidm_ros.sim.idm import idm_scalar
-from nidm_ros.sim.kernel import Decisions, LEADER, MERGER, MERGING, MOBIL_DECIDES, Road, SAFE_BRAKING, Traffic
+from nidm_ros.sim.kernel import (
+    advance,
+    command,
+    DECISION_FLAGS,
+    DECISION_FLOATS,
+    DECISION_INDICES,
+    Decisions,
+    decisions_of,
+    drive,
+    LEADER,
+    MERGER,
+    MERGING,
+    MOBIL_DECIDES,
+    Road,
+    SAFE_BRAKING,
+    Traffic,
+    world_decisions,
+    world_traffic,
+)
+from nidm_ros.sim.views import borrowed_row
 
 AUTHORS_COLLISION_DISTANCE = 3.0
 """The authors' collision criterion: centre distance to the leader or a deciding merger ≤ 3 m [m]."""
@@ -116,7 +134,8 @@ def channels_of(traffic: Traffic, neighbours: NDArray, prev_accel: NDArray, w: i
     """Write the raw TRACK_CHANNELS of vehicle i of world w (this step's accelerations unknown: 0)."""
     for c in range(out.shape[0]):
         out[c] = 0.0
-    x, v, y, length = traffic.position[w], traffic.speed[w], traffic.lateral[w], traffic.length[w]
+    world = world_traffic(traffic, w)
+    x, v, y, length = world.position, world.speed, world.lateral, world.length
     out[_EGO_X], out[_EGO_V], out[_EGO_PREV], out[_EGO_Y], out[_EGO_LEN] = x[i], v[i], prev_accel[w, i], y[i], length[i]
     leader, merger = neighbours[w, i, LEADER], neighbours[w, i, MERGER]
     if leader >= 0:
@@ -211,8 +230,10 @@ def begin_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, script
     taken_over = np.empty(traffic.position.shape[1], dtype=np.bool_)
     for w in range(traffic.position.shape[0]):
         s = w if per_world else 0
-        replays, targets, ctl, cmd, v = scripts.accel[s, t], scripts.speed[s, t], controlled[w], commands[w], \
-            traffic.speed[w]
+        world = world_traffic(traffic, w)
+        replays = borrowed_row(borrowed_row(scripts.accel, s), t)
+        targets = borrowed_row(borrowed_row(scripts.speed, s), t)
+        ctl, cmd, v = borrowed_row(controlled, w), borrowed_row(commands, w), world.speed
         for i in range(traffic.position.shape[1]):
             ctl[i] = False
             replay, target = replays[i], targets[i]
@@ -221,7 +242,7 @@ def begin_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, script
             if not math.isnan(target):
                 ctl[i], cmd[i] = True, (target - v[i]) / road.dt
             taken_over[i] = ctl[i] or policy_driven[w, i]
-        world.drive(traffic, w, neighbours, road, decisions, taken_over)
+        drive(world, borrowed_row(neighbours, w), road, world_decisions(decisions, w), taken_over)
 
 
 @numba.njit(cache=True, error_model='numpy')
@@ -235,24 +256,26 @@ def end_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts:
     per_world = scripts.merge.shape[0] > 1
     n_vehicles = traffic.position.shape[1]
     for w in range(traffic.position.shape[0]):
-        # one world's rows as 1-D views: cheaper to index than (w, i) into the (W, V) arrays
-        exists, params, ctl, cmd = traffic.exists[w], traffic.params[w], controlled[w], commands[w]
-        invalid, demands, hard_braking, beyond_limit = decisions.invalid[w], decisions.demand[w], \
-            out.hard_braking[w], out.beyond_limit[w]
+        # one world's rows (borrowed views, sim.views): cheaper to index than (w, i) into the (W, V) arrays
+        world, nb, decided = world_traffic(traffic, w), borrowed_row(neighbours, w), world_decisions(decisions, w)
+        exists, params, ctl, cmd = world.exists, world.params, borrowed_row(controlled, w), borrowed_row(commands, w)
+        invalid, demands = decided.invalid, decided.demand
+        hard_braking, beyond_limit = borrowed_row(out.hard_braking, w), borrowed_row(out.beyond_limit, w)
         for i in range(n_vehicles):
             invalid[i] = False
             if ctl[i] and exists[i]:
-                world.command(decisions, w, i, cmd[i], road.braking_limit)
+                command(decided, i, cmd[i], road.braking_limit)
                 out.invalid[w, i] += invalid[i]
             if exists[i]:
                 hard_braking[i] += demands[i] < params[i, SAFE_BRAKING]
                 beyond_limit[i] += demands[i] < -road.braking_limit
-        world.advance(traffic, w, neighbours, road, scripts.merge[w if per_world else 0, t], decisions)
-        x, v, lateral, length, accel = traffic.position[w], traffic.speed[w], traffic.lateral[w], \
-            traffic.length[w], decisions.accel[w]
-        collision, previous = decisions.collision[w], prev_accel[w]
-        out_x, out_v, out_accel = out.position[w, t], out.speed[w, t], out.accel[w, t]
-        out_lateral, out_collision = out.lateral[w, t], out.collision[w, t]
+        advance(world, nb, road, borrowed_row(borrowed_row(scripts.merge, w if per_world else 0), t), decided)
+        x, v, lateral, length, accel = world.position, world.speed, world.lateral, world.length, decided.accel
+        collision, previous = decided.collision, borrowed_row(prev_accel, w)
+        out_x, out_v = borrowed_row(borrowed_row(out.position, w), t), borrowed_row(borrowed_row(out.speed, w), t)
+        out_accel = borrowed_row(borrowed_row(out.accel, w), t)
+        out_lateral = borrowed_row(borrowed_row(out.lateral, w), t)
+        out_collision = borrowed_row(borrowed_row(out.collision, w), t)
         for i in range(n_vehicles):
             out_x[i], out_v[i], out_accel[i] = x[i], v[i], accel[i]
             out_lateral[i], out_collision[i] = lateral[i], collision[i]
@@ -261,7 +284,7 @@ def end_step(t: int, traffic: Traffic, neighbours: NDArray, road: Road, scripts:
                 leader, merger = neighbours[w, i, LEADER], neighbours[w, i, MERGER]
                 out.headway[w, t, i] = x[leader] - x[i] - 0.5 * (length[i] + length[leader]) \
                     if leader >= 0 and exists[i] else np.nan
-                out.close_call[w, t, i] = is_close_call(x, traffic.merge_state[w], leader, merger, i) and exists[i]
+                out.close_call[w, t, i] = is_close_call(x, world.merge_state, leader, merger, i) and exists[i]
 
 
 # ----------------------------------------------------------------------------------------------
@@ -348,7 +371,8 @@ def compiled_actions(t: int, traffic: Traffic, neighbours: NDArray, prev_accel: 
     for r in range(n_rows):
         w, i = rows.world[r], rows.slot[r]
         if head.kind == HEAD_IDM_ATTENTION:
-            x, v, length = traffic.position[w], traffic.speed[w], traffic.length[w]
+            world = world_traffic(traffic, w)
+            x, v, length = world.position, world.speed, world.length
             actions[r] = idm_towards(head.theta, r, x, v, length, i, neighbours[w, i, LEADER], head.accel_clip)
             attention[r, t, 0], attention[r, t, 1] = 1.0, 0.0
             merger = neighbours[w, i, MERGER]
@@ -379,8 +403,8 @@ def head_action(t: int, r: int, traffic: Traffic, neighbours: NDArray, rows: Row
     if head.kind == HEAD_IDM_ATTENTION:
         w, i = rows.world[r], rows.slot[r]
         merger = neighbours[w, i, MERGER]
-        to_merger = idm_towards(head.theta, r, traffic.position[w], traffic.speed[w], traffic.length[w], i, merger,
-                                head.accel_clip)
+        to_merger = idm_towards(head.theta, r, borrowed_row(traffic.position, w), borrowed_row(traffic.speed, w),
+                                borrowed_row(traffic.length, w), i, merger, head.accel_clip)
         logit_leader, logit_merger = np.float64(out[0]), np.float64(out[1])
         if head.merger_offset.shape[0]:
             logit_merger = np.float64(np.float32(out[1]) + np.float32(head.merger_offset[r]))  # as torch adds it
@@ -416,9 +440,9 @@ def head_action(t: int, r: int, traffic: Traffic, neighbours: NDArray, rows: Row
 @numba.njit(cache=True, error_model='numpy')
 def step_scratch(n_worlds: int, n_vehicles: int) -> tuple[Decisions, NDArray, NDArray]:
     """Return a whole rollout's zeroed scratch: the decisions, which vehicles a command controls, the commands."""
-    decisions = world.decisions_of(np.zeros((world.DECISION_FLOATS, n_worlds, n_vehicles)),
-                                   np.zeros((world.DECISION_FLAGS, n_worlds, n_vehicles), dtype=np.bool_),
-                                   np.zeros((world.DECISION_INDICES, n_worlds, n_vehicles), dtype=np.int64))
+    decisions = decisions_of(np.zeros((DECISION_FLOATS, n_worlds, n_vehicles)),
+                             np.zeros((DECISION_FLAGS, n_worlds, n_vehicles), dtype=np.bool_),
+                             np.zeros((DECISION_INDICES, n_worlds, n_vehicles), dtype=np.int64))
     return decisions, np.zeros((n_worlds, n_vehicles), dtype=np.bool_), np.zeros((n_worlds, n_vehicles))
 
 

@@ -21,10 +21,12 @@ World arrays are passed as a `Traffic` (mutated in place by `advance`) and the r
 both NamedTuples that numba compiles as records.
 
 The functions run per world or per vehicle (`drive`, `advance`, MOBIL, collisions, neighbours) are
-inlined into their callers (`inline='always'`): a compiled call that is not inlined increments and
-decrements the reference count of every array it is handed, each a call with an atomic operation: 40
-of them per world and step for a Traffic and its Decisions (20 arrays), a cost the arithmetic of a
-world of a few vehicles does not hide (bench/bench_simulator.py, before and after).
+inlined into their callers (`inline='always'`) and take one world's rows (`world_traffic`,
+`world_decisions`: (V,) views borrowed with `sim.views.borrowed_row`). Numba counts the references of
+every array a compiled call is handed, or an inlined one is assigned, and of every view it makes, each
+an atomic operation: with W worlds of a few vehicles those were the largest single cost of a step (31 %
+of NIDM's `predict` in session 23, by perf; bench/bench_simulator.py and bench/bench_inference.py,
+before and after). Borrowed views have no reference to count.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ from nidm_ros.sim.attention import yields_scalar
 from nidm_ros.sim.config import DRIVER_PARAMETERS, MAIN_LANE, RAMP_LANE, SimConfig
 from nidm_ros.sim.idm import idm_scalar
 from nidm_ros.sim.mobil import mobil_scalar
+from nidm_ros.sim.views import borrowed_row
 
 NO_VEHICLE = -1
 """Index used where there is no leader or merger."""
@@ -152,6 +155,24 @@ def decisions_like(shape: tuple[int, int]) -> Decisions:
     return Decisions(demand=floats[0], accel=floats[1], attention=flags[0], merge_decision=flags[1],
                      collision=flags[2], leader=indices[0], merger=indices[1], invalid=flags[3], accel_ramp=floats[2],
                      accel_target=floats[3])
+
+
+@numba.njit(cache=True, error_model='numpy', inline='always')
+def world_traffic(traffic: Traffic, w: int) -> Traffic:
+    """Return world w's rows of `traffic`, (V,) each and params (V, ·), as borrowed views (`sim.views`)."""
+    return Traffic(borrowed_row(traffic.position, w), borrowed_row(traffic.speed, w), borrowed_row(traffic.lateral, w),
+                   borrowed_row(traffic.lane, w), borrowed_row(traffic.merge_state, w),
+                   borrowed_row(traffic.attended, w), borrowed_row(traffic.exists, w), borrowed_row(traffic.length, w),
+                   borrowed_row(traffic.params, w))
+
+
+@numba.njit(cache=True, error_model='numpy', inline='always')
+def world_decisions(out: Decisions, w: int) -> Decisions:
+    """Return world w's rows of `out`, (V,) each, as borrowed views (`sim.views`)."""
+    return Decisions(borrowed_row(out.demand, w), borrowed_row(out.accel, w), borrowed_row(out.attention, w),
+                     borrowed_row(out.merge_decision, w), borrowed_row(out.collision, w), borrowed_row(out.leader, w),
+                     borrowed_row(out.merger, w), borrowed_row(out.invalid, w), borrowed_row(out.accel_ramp, w),
+                     borrowed_row(out.accel_target, w))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -337,8 +358,8 @@ def neighbours_by_sweep(x: NDArray, lane: NDArray, merge_state: NDArray, exists:
 def find_neighbours_all(traffic: Traffic, ramp_end: float, out: NDArray) -> None:
     """Phase 1 for every world: out (W, V, 6)."""
     for w in range(traffic.position.shape[0]):
-        find_neighbours_of(traffic.position[w], traffic.lane[w], traffic.merge_state[w], traffic.exists[w], ramp_end,
-                           out[w])
+        world = world_traffic(traffic, w)
+        find_neighbours_of(world.position, world.lane, world.merge_state, world.exists, ramp_end, borrowed_row(out, w))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -363,25 +384,25 @@ def towards_ramp_end(p: NDArray, i: int, x: NDArray, v: NDArray, length: NDArray
 
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
-def drive(traffic: Traffic, w: int, neighbours: NDArray, road: Road, out: Decisions,
-          taken_over: NDArray | None = None) -> None:
+def drive(world: Traffic, nb: NDArray, road: Road, out: Decisions, taken_over: NDArray | None = None) -> None:
     """
-    Phases 2–5 for world w: every simulator driver's demand, written to out.demand[w].
+    Phases 2–5 for one world: every simulator driver's demand, written to out.demand.
 
     A main-road driver follows its leader, or its merger when C-IDM says it yields
-    (out.attention[w]); a ramp vehicle follows its ramp-lane leader and stops for the ramp's
-    end, and while merging also keeps behind its new main-lane leader. out.accel_ramp[w] and
-    out.accel_target[w] keep the ramp demand and the demand towards the main-lane leader for MOBIL.
+    (out.attention); a ramp vehicle follows its ramp-lane leader and stops for the ramp's
+    end, and while merging also keeps behind its new main-lane leader. out.accel_ramp and
+    out.accel_target keep the ramp demand and the demand towards the main-lane leader for MOBIL.
 
+    :param world: the world's rows (`world_traffic`); `nb` (V, 6) its neighbours; `out` its rows of the
+        Decisions (`world_decisions`).
     :param taken_over: (V,) main-road vehicles whose demand a command replaces this step (a model or a
         script): their driver is not asked (demand 0, no attention, no MOBIL terms). None: nobody.
     """
-    x, v, p, length = traffic.position[w], traffic.speed[w], traffic.params[w], traffic.length[w]
-    lane, merge_state, lateral = traffic.lane[w], traffic.merge_state[w], traffic.lateral[w]
-    exists, attended, nb = traffic.exists[w], traffic.attended[w], neighbours[w]
-    # one world's rows as 1-D views: cheaper to index than (w, i) into the (W, V) arrays
-    attention, demands, leaders, mergers = out.attention[w], out.demand[w], out.leader[w], out.merger[w]
-    accel_ramp, accel_target = out.accel_ramp[w], out.accel_target[w]
+    x, v, p, length = world.position, world.speed, world.params, world.length
+    lane, merge_state, lateral = world.lane, world.merge_state, world.lateral
+    exists, attended = world.exists, world.attended
+    attention, demands, leaders, mergers = out.attention, out.demand, out.leader, out.merger
+    accel_ramp, accel_target = out.accel_ramp, out.accel_target
     for i in range(x.shape[0]):
         attention[i] = False
         demands[i] = 0.0
@@ -415,34 +436,37 @@ def drive(traffic: Traffic, w: int, neighbours: NDArray, road: Road, out: Decisi
 
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
-def command(out: Decisions, w: int, i: int, value: float, braking_limit: float) -> None:
-    """Replace vehicle i's demand by an external command; a non-finite one is flagged and brakes at the limit."""
+def command(out: Decisions, i: int, value: float, braking_limit: float) -> None:
+    """
+    Replace vehicle i's demand by an external command; a non-finite one is flagged and brakes at the limit.
+
+    `out`: one world's rows of the Decisions (`world_decisions`).
+    """
     if math.isfinite(value):
-        out.demand[w, i] = value
+        out.demand[i] = value
     else:
-        out.invalid[w, i] = True
-        out.demand[w, i] = -braking_limit
+        out.invalid[i] = True
+        out.demand[i] = -braking_limit
 
 
 # ----------------------------------------------------------------------------------------------
 # phases 6-8: merge decisions, motion, collisions
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
-def mobil_decides(traffic: Traffic, w: int, i: int, neighbours: NDArray, road: Road, out: Decisions) -> bool:
-    """Phase 6 for ramp vehicle i of world w: MOBIL on the demands everybody chose this step."""
-    x, v, p, length = traffic.position[w], traffic.speed[w], traffic.params[w], traffic.length[w]
-    nb = neighbours[w]
+def mobil_decides(world: Traffic, i: int, nb: NDArray, road: Road, out: Decisions) -> bool:
+    """Phase 6 for ramp vehicle i of one world (its rows, as `drive`): MOBIL on the demands everybody chose."""
+    x, v, p, length = world.position, world.speed, world.params, world.length
     if not (road.ramp_start <= x[i] <= road.ramp_end):
         return False
     new_follower, old_follower = nb[i, FOLLOWER_MAIN], nb[i, FOLLOWER_RAMP]
-    new_now = out.demand[w, new_follower] if new_follower >= 0 else 0.0
+    new_now = out.demand[new_follower] if new_follower >= 0 else 0.0
     new_after = follow(p, new_follower, i, x, v, length) if new_follower >= 0 else 0.0
-    old_now = out.demand[w, old_follower] if old_follower >= 0 else 0.0
+    old_now = out.demand[old_follower] if old_follower >= 0 else 0.0
     old_after = 0.0
     if old_follower >= 0:
         old_after = min(follow(p, old_follower, nb[i, LEADER_RAMP], x, v, length),
                         towards_ramp_end(p, old_follower, x, v, length, road.ramp_end))
-    return mobil_scalar(out.accel_ramp[w, i], out.accel_target[w, i], new_now, new_after, old_now, old_after,
+    return mobil_scalar(out.accel_ramp[i], out.accel_target[i], new_now, new_after, old_now, old_after,
                         p[i, POLITENESS], p[i, SAFE_BRAKING], p[i, ACCEL_THRESHOLD])
 
 
@@ -505,31 +529,30 @@ def footprints_overlap_rows(x: NDArray, y: NDArray, length: NDArray, exists: NDA
 
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
-def mark_collisions(traffic: Traffic, w: int, road: Road, out: NDArray) -> None:
+def mark_collisions(world: Traffic, road: Road, out: NDArray) -> None:
     """
-    Run phase 8 for world w: mark the vehicles that collide in out (V,).
+    Run phase 8 for one world (its rows, as `drive`): mark the vehicles that collide in out (V,).
 
     A vehicle collides when its footprint overlaps another's, or it is in the ramp lane past the ramp's end.
     """
-    x, length, lane, exists = traffic.position[w], traffic.length[w], traffic.lane[w], traffic.exists[w]
+    x, length, lane, exists = world.position, world.length, world.lane, world.exists
     for i in range(x.shape[0]):
         out[i] = exists[i] and lane[i] == RAMP_LANE and x[i] + 0.5 * length[i] > road.ramp_end
-    mark_overlaps(x, traffic.lateral[w], length, exists, road.vehicle_width, out)
+    mark_overlaps(x, world.lateral, length, exists, road.vehicle_width, out)
 
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
-def advance(traffic: Traffic, w: int, neighbours: NDArray, road: Road, merge_override: NDArray,
-            out: Decisions) -> None:
+def advance(world: Traffic, nb: NDArray, road: Road, merge_override: NDArray, out: Decisions) -> None:
     """
-    Phases 6–8 for world w, on the demands in out.demand[w]: updates traffic and neighbours[w].
+    Phases 6–8 for one world (its rows, as `drive`), on the demands in out.demand: updates its traffic and `nb`.
 
     :param merge_override: (V,) MOBIL_DECIDES, or 0/1 to replace MOBIL's decision (a replay).
     """
-    x, v, lateral = traffic.position[w], traffic.speed[w], traffic.lateral[w]
-    lane, merge_state = traffic.lane[w], traffic.merge_state[w]
-    exists, attended = traffic.exists[w], traffic.attended[w]
-    decisions, demands, accels, attention = out.merge_decision[w], out.demand[w], out.accel[w], out.attention[w]
-    mergers = neighbours[w, :, MERGER]
+    x, v, lateral = world.position, world.speed, world.lateral
+    lane, merge_state = world.lane, world.merge_state
+    exists, attended = world.exists, world.attended
+    decisions, demands, accels, attention = out.merge_decision, out.demand, out.accel, out.attention
+    mergers = nb[:, MERGER]
     n = x.shape[0]
     for i in range(n):  # 6. merge decisions, before anybody moves
         decide = False
@@ -537,7 +560,7 @@ def advance(traffic: Traffic, w: int, neighbours: NDArray, road: Road, merge_ove
             if merge_override[i] != MOBIL_DECIDES:
                 decide = merge_override[i] == 1
             else:
-                decide = mobil_decides(traffic, w, i, neighbours, road, out)
+                decide = mobil_decides(world, i, nb, road, out)
         decisions[i] = decide
     dt = road.dt
     for i in range(n):  # 7. integration and lateral motion
@@ -554,8 +577,8 @@ def advance(traffic: Traffic, w: int, neighbours: NDArray, road: Road, merge_ove
             if lateral[i] >= road.main_center:
                 merge_state[i] = MERGED
         attended[i] = mergers[i] if attention[i] else NO_VEHICLE
-    mark_collisions(traffic, w, road, out.collision[w])  # 8. collisions after the step
-    find_neighbours_of(x, lane, merge_state, exists, road.ramp_end, neighbours[w])
+    mark_collisions(world, road, out.collision)  # 8. collisions after the step
+    find_neighbours_of(x, lane, merge_state, exists, road.ramp_end, nb)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -596,13 +619,14 @@ def step_worlds(previous_fields: tuple, previous_neighbours: NDArray, road_field
     out = decisions_of(floats[STATE_FLOATS:], flags, indices[STATE_INDICES:])
     invalid = 0
     for w in range(traffic.position.shape[0]):
-        drive(traffic, w, neighbours, road, out)
+        world, nb, decided = world_traffic(traffic, w), borrowed_row(neighbours, w), world_decisions(out, w)
+        drive(world, nb, road, decided)
         for i in range(traffic.position.shape[1]):
-            out.invalid[w, i] = False
-            if controlled[w, i] and traffic.exists[w, i]:
-                command(out, w, i, commands[w, i], road.braking_limit)
-                invalid += out.invalid[w, i]
-        advance(traffic, w, neighbours, road, merge_override[w], out)
+            decided.invalid[i] = False
+            if controlled[w, i] and world.exists[i]:
+                command(decided, i, commands[w, i], road.braking_limit)
+                invalid += decided.invalid[i]
+        advance(world, nb, road, borrowed_row(merge_override, w), decided)
     return invalid
 
 
@@ -644,8 +668,9 @@ def run_episodes(traffic: Traffic, road: Road, log: EpisodeArrays) -> None:
                 log.lateral[w, t, i] = traffic.lateral[w, i]
                 log.lane[w, t, i] = traffic.lane[w, i]
                 log.merge_state[w, t, i] = traffic.merge_state[w, i]
-            drive(traffic, w, neighbours, road, out)
-            advance(traffic, w, neighbours, road, free, out)
+            world, nb, decided = world_traffic(traffic, w), borrowed_row(neighbours, w), world_decisions(out, w)
+            drive(world, nb, road, decided)
+            advance(world, nb, road, free, decided)
             for i in range(n_vehicles):
                 log.accel[w, t, i] = out.accel[w, i]
                 log.leader[w, t, i] = out.leader[w, i]

@@ -167,7 +167,9 @@ class _Driver:
             self.yielding = None
         traffic = self._traffic(state)
         decisions = world_kernel.decisions_like(drivers.exists.shape)
-        world_kernel.drive(traffic, 0, neighbours, world_kernel.Road.of(config), decisions)
+        world = world_kernel.Traffic(*(field[0] for field in traffic))  # world 0's rows
+        world_kernel.drive(world, neighbours[0], world_kernel.Road.of(config), world_kernel.Decisions(
+            *(field[0] for field in decisions)))
         yields = decisions.attention[0, self.slots].copy()
         self.attended[0, self.slots] = np.where(yields, neighbours[0, self.slots, world_kernel.MERGER], NO_VEHICLE)
         return decisions.demand[0, self.slots].copy(), yields.astype(np.float64)

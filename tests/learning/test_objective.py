@@ -94,7 +94,7 @@ def test_a_parameter_without_emphasis_gets_no_push_to_spread_from_the_bonus(
     samples = torch.tensor([[[1.0, 1.0, 1.0, 1.0, 0.0], [3.0, 1.0, 1.0, 1.0, 9.0]]], requires_grad=True)  # (1, 2, 5)
     bonus = parameter_spread(samples, torch.ones(5), torch.tensor([2.0, 2.0, 1.0, 1.0, 0.0]))
     bonus.backward()
-    assert float(bonus) == pytest.approx(2.0 * 2 ** 0.5 / 5)
+    assert float(bonus.detach()) == pytest.approx(2.0 * 2 ** 0.5 / 5)
     assert float(samples.grad[..., 4].abs().sum()) == 0.0 and float(samples.grad[..., 0].abs().sum()) > 0
 
 

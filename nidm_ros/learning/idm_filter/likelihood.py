@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 from numpy.typing import NDArray
 
 from nidm_ros.learning.idm_filter.observations import (
@@ -118,9 +117,10 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
     â_t(θ))/σ)² over the observed rows, â_t the world's applied acceleration of a main-road driver
     with parameters θ: its IDM demand towards its leader (free road without one) or, when C-IDM says
     it yields, towards its merger (`sim.kernel.drive`), within the braking limit and the stop rule;
-    on the ramp, the ramp driver's (`_on_ramp`). The yield flag is carried from row to row as the
-    world carries it (only to the same merger); before the first row it is unknown, so two branches
-    (not yielding, already yielding) are mixed ½/½ until their flags agree.
+    on the ramp, the ramp driver's. The yield flag is carried from row to row as the world carries it
+    (only to the same merger); before the first row it is unknown, so two branches (not yielding,
+    already yielding) are mixed ½/½ until their flags agree. One parameter set at a time
+    (`_log_likelihood`), its running sums in registers.
 
     :param rows: (H − 1, len(OBSERVATION_COLUMNS)) one driver's `observations`.
     :param two_branches: whether the first row needs the second branch (`Observations.two_branches`).
@@ -131,120 +131,88 @@ def log_likelihoods(rows: NDArray, two_branches: bool, params: NDArray, inv_sigm
     :param yielding: (P,) whether each driver yields to its merger after the last row.
     :return: the row evaluations spent.
     """
-    n = params.shape[0]
-    lb = np.zeros(n)
-    flag_a, flag_b = np.zeros(n, np.bool_), np.ones(n, np.bool_)
-    split = np.full(n, two_branches)
-    alive = np.ones(n, np.bool_)
-    out[:] = 0.0
+    work = 0
+    for i in range(params.shape[0]):
+        out[i], yielding[i], spent = _log_likelihood(
+            rows, two_branches, params[i, DESIRED_SPEED], params[i, TIME_HEADWAY], params[i, MIN_GAP],
+            params[i, MAX_ACCEL], params[i, MAX_DECEL], params[i, POLITENESS], params[i, SAFE_BRAKING], inv_sigma,
+            road, threshold[i])
+        work += spent
+    return work
+
+
+@numba.njit(cache=True, error_model='numpy', inline='always')
+def _log_likelihood(rows: NDArray, two_branches: bool, desired_speed: float, time_headway: float, min_gap: float,
+                    max_accel: float, max_decel: float, politeness: float, safe_braking: float, inv_sigma: float,
+                    road: Road, threshold: float) -> tuple[float, bool, int]:
+    """
+    Return one parameter set's log-likelihood, its yield flag after the last row and the rows spent.
+
+    `la` is the branch that starts not yielding, `lb` the one that starts yielding (while `split`);
+    −inf and no yield once the sum is sure to end below `threshold`. See `log_likelihoods`.
+    """
+    la, lb = 0.0, 0.0
+    flag_a, flag_b, split = False, True, two_branches
     work = 0
     for t in range(rows.shape[0]):
         kind = rows[t, _KIND]
         if kind == SKIP:
             continue
-        if kind == OFF_MAIN_ROAD:  # a ramp-lane vehicle does not yield: the branches agree
-            _off_main_road(out, lb, split, flag_a)
-            continue
-        if kind == ON_RAMP:
-            _off_main_road(out, lb, split, flag_a)
-            work += _on_ramp(rows[t], params, inv_sigma, road, threshold, out, alive)
-            continue
-        v, gap, rate, accel = rows[t, _V], rows[t, _L_GAP], rows[t, _L_RATE], rows[t, _ACCEL]
-        possible, same = rows[t, _POSSIBLE] > 0.5, rows[t, _SAME_M] > 0.5
-        x, x_leader, merging = rows[t, _X], rows[t, _L_X], rows[t, _M_MERGING] > 0.5
-        gap_m, rate_m, x_m, v_m, y_m = rows[t, _M_GAP], rows[t, _M_RATE], rows[t, _M_X], rows[t, _M_V], rows[t, _M_Y]
-        for i in range(n):
-            if not alive[i]:
+        if kind == OFF_MAIN_ROAD or kind == ON_RAMP:  # a ramp-lane vehicle does not yield: the branches agree
+            if split:
+                la, split = _mix(la, lb), False
+            flag_a = False
+            if kind == OFF_MAIN_ROAD:
                 continue
+            # on the ramp: the world's ramp driver, the lower of IDM towards its ramp-lane leader (free
+            # road without one) and towards the ramp's end, within the braking limit
             work += 1
-            demand_a = to_leader = idm_scalar(v, gap, rate, params[i, DESIRED_SPEED], params[i, TIME_HEADWAY],
-                                              params[i, MIN_GAP], params[i, MAX_ACCEL], params[i, MAX_DECEL])
-            yields_a = yields_b = False
-            to_merger = 0.0
-            if possible:  # elsewhere C-IDM says no whatever the demand towards the merger
-                to_merger = idm_scalar(v, gap_m, rate_m, params[i, DESIRED_SPEED], params[i, TIME_HEADWAY],
-                                       params[i, MIN_GAP], params[i, MAX_ACCEL], params[i, MAX_DECEL])
-                yields_a = yields_scalar(x, v, x_leader, x_m, v_m, y_m, merging, True, flag_a[i] and same, to_merger,
-                                         params[i, POLITENESS], params[i, SAFE_BRAKING], params[i, MAX_DECEL],
-                                         road.ramp_start, road.main_center, road.lane_boundary, road.lateral_speed)
-                if yields_a:
-                    demand_a = to_merger
-            residual = (applied_acceleration(demand_a, v, road) - accel) * inv_sigma
-            out[i] -= 0.5 * residual * residual
-            flag_a[i] = yields_a
-            if split[i]:
-                if possible:
-                    yields_b = yields_scalar(x, v, x_leader, x_m, v_m, y_m, merging, True, flag_b[i] and same,
-                                             to_merger, params[i, POLITENESS], params[i, SAFE_BRAKING],
-                                             params[i, MAX_DECEL], road.ramp_start, road.main_center,
-                                             road.lane_boundary, road.lateral_speed)
-                residual = (applied_acceleration(to_merger if yields_b else to_leader, v, road) - accel) * inv_sigma
-                lb[i] -= 0.5 * residual * residual
-                flag_b[i] = yields_b
-                if yields_a == yields_b:  # the branches agree from here on: mix them
-                    out[i], split[i] = _mix(out[i], lb[i]), False
-                elif max(out[i], lb[i]) < threshold[i]:
-                    alive[i] = False
-            elif out[i] < threshold[i]:
-                alive[i] = False
-    _last_row(out, lb, split, alive, flag_a, flag_b, yielding)
-    return work
-
-
-@numba.njit(cache=True, error_model='numpy')
-def _on_ramp(row: NDArray, params: NDArray, inv_sigma: float, road: Road, threshold: NDArray, out: NDArray,
-             alive: NDArray) -> int:
-    """
-    Score a row on the ramp: the world's ramp driver (`sim.kernel.drive`).
-
-    Its demand is the lower of IDM towards its ramp-lane leader (free road without one) and towards
-    the ramp's end, within the braking limit.
-
-    :return: the row evaluations spent.
-    """
-    v, accel = row[_V], row[_ACCEL]
-    work = 0
-    for i in range(params.shape[0]):
-        if not alive[i]:
+            v = rows[t, _V]
+            to_leader = idm_scalar(v, rows[t, _L_GAP], rows[t, _L_RATE], desired_speed, time_headway, min_gap,
+                                   max_accel, max_decel)
+            to_end = idm_scalar(v, rows[t, _RAMP_GAP], v, desired_speed, time_headway, min_gap, max_accel, max_decel)
+            residual = (applied_acceleration(min(to_leader, to_end), v, road) - rows[t, _ACCEL]) * inv_sigma
+            la -= 0.5 * residual * residual
+            if la < threshold:
+                return -math.inf, False, work
             continue
         work += 1
-        to_leader = idm_scalar(v, row[_L_GAP], row[_L_RATE], params[i, DESIRED_SPEED], params[i, TIME_HEADWAY],
-                               params[i, MIN_GAP], params[i, MAX_ACCEL], params[i, MAX_DECEL])
-        to_end = idm_scalar(v, row[_RAMP_GAP], v, params[i, DESIRED_SPEED], params[i, TIME_HEADWAY], params[i, MIN_GAP],
-                            params[i, MAX_ACCEL], params[i, MAX_DECEL])
-        residual = (applied_acceleration(min(to_leader, to_end), v, road) - accel) * inv_sigma
-        out[i] -= 0.5 * residual * residual
-        if out[i] < threshold[i]:
-            alive[i] = False
-    return work
-
-
-@numba.njit(cache=True, error_model='numpy')
-def _off_main_road(out: NDArray, lb: NDArray, split: NDArray, flag_a: NDArray) -> None:
-    """Score a row off the main road: no driver yields there, so the two branches of every particle agree (mixed)."""
-    for i in range(out.shape[0]):
-        if split[i]:
-            out[i], split[i] = _mix(out[i], lb[i]), False
-        flag_a[i] = False
-
-
-@numba.njit(cache=True, error_model='numpy')
-def _last_row(out: NDArray, lb: NDArray, split: NDArray, alive: NDArray, flag_a: NDArray, flag_b: NDArray,
-              yielding: NDArray) -> None:
-    """
-    Finish the likelihood after the last row.
-
-    After the last row: −inf for the particles stopped early, the branches still apart mixed, and each
-    particle's yield flag (the likelier branch's).
-    """
-    for i in range(out.shape[0]):
-        if not alive[i]:
-            out[i], yielding[i] = -math.inf, False
-        elif split[i]:
-            yielding[i] = flag_a[i] if out[i] >= lb[i] else flag_b[i]
-            out[i] = _mix(out[i], lb[i])
-        else:
-            yielding[i] = flag_a[i]
+        v, accel = rows[t, _V], rows[t, _ACCEL]
+        possible, same = rows[t, _POSSIBLE] > 0.5, rows[t, _SAME_M] > 0.5
+        demand_a = to_leader = idm_scalar(v, rows[t, _L_GAP], rows[t, _L_RATE], desired_speed, time_headway,
+                                          min_gap, max_accel, max_decel)
+        yields_a = yields_b = False
+        to_merger = 0.0
+        if possible:  # elsewhere C-IDM says no whatever the demand towards the merger
+            x, x_leader, merging = rows[t, _X], rows[t, _L_X], rows[t, _M_MERGING] > 0.5
+            x_m, v_m, y_m = rows[t, _M_X], rows[t, _M_V], rows[t, _M_Y]
+            to_merger = idm_scalar(v, rows[t, _M_GAP], rows[t, _M_RATE], desired_speed, time_headway, min_gap,
+                                   max_accel, max_decel)
+            yields_a = yields_scalar(x, v, x_leader, x_m, v_m, y_m, merging, True, flag_a and same, to_merger,
+                                     politeness, safe_braking, max_decel, road.ramp_start, road.main_center,
+                                     road.lane_boundary, road.lateral_speed)
+            if yields_a:
+                demand_a = to_merger
+            if split:
+                yields_b = yields_scalar(x, v, x_leader, x_m, v_m, y_m, merging, True, flag_b and same, to_merger,
+                                         politeness, safe_braking, max_decel, road.ramp_start, road.main_center,
+                                         road.lane_boundary, road.lateral_speed)
+        residual = (applied_acceleration(demand_a, v, road) - accel) * inv_sigma
+        la -= 0.5 * residual * residual
+        flag_a = yields_a
+        if split:
+            residual = (applied_acceleration(to_merger if yields_b else to_leader, v, road) - accel) * inv_sigma
+            lb -= 0.5 * residual * residual
+            flag_b = yields_b
+            if yields_a == yields_b:  # the branches agree from here on: mix them
+                la, split = _mix(la, lb), False
+            elif max(la, lb) < threshold:
+                return -math.inf, False, work
+        elif la < threshold:
+            return -math.inf, False, work
+    if split:  # the branches still apart: mixed, and the likelier one's yield flag
+        return _mix(la, lb), flag_a if la >= lb else flag_b, work
+    return la, flag_a, work
 
 
 __all__ = ['EDGE', 'LOGIT_LIMIT', 'N_LATENT', 'log_likelihoods', 'prior_and_parameters']

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from nidm_ros.learning.idm_filter.likelihood import EDGE, log_likelihoods, prior_and_parameters
 from nidm_ros.sim.drivers import beta_shapes, parameter_value
 from nidm_ros.sim.kernel import Road
+from nidm_ros.sim.views import borrowed_row
 
 TEMPERATURE_ITERATIONS = 10
 """Bisection steps (in log δβ) that choose the next temperature."""
@@ -153,7 +154,8 @@ def _resample(log_weights: NDArray, pop: Population, scratch: Population) -> Non
         while position > cumulative and j < n - 1:
             j += 1
             cumulative += weights[j] / total
-        scratch.u[i], scratch.params[i] = pop.u[j], pop.params[j]
+        borrowed_row(scratch.u, i)[:] = borrowed_row(pop.u, j)
+        borrowed_row(scratch.params, i)[:] = borrowed_row(pop.params, j)
         scratch.log_lik[i], scratch.prior[i], scratch.flags[i] = pop.log_lik[j], pop.prior[j], pop.flags[j]
         position += 1.0 / n
     pop.u[:], pop.params[:] = scratch.u[:n], scratch.params[:n]
@@ -183,8 +185,8 @@ def _move(rows, two_branches, relevant, pop: Population, beta: float, chol, scal
             for k in range(j + 1):
                 step += chol[j, k] * z[k]
             proposal.u[i, j] = pop.u[i, j] + scale * step
-        proposal.prior[i] = prior_and_parameters(proposal.u[i], s.ranges, relevant, s.precision, s.psi_low,
-                                                 s.psi_high, proposal.params[i])
+        proposal.prior[i] = prior_and_parameters(borrowed_row(proposal.u, i), s.ranges, relevant, s.precision,
+                                                 s.psi_low, s.psi_high, borrowed_row(proposal.params, i))
         log_u[i] = math.log(np.random.random())
         # accept iff β·L' + prior' ≥ log U + β·L + prior: the likelihood L' must reach this
         threshold[i] = math.inf if proposal.prior[i] == -math.inf else \
@@ -195,7 +197,8 @@ def _move(rows, two_branches, relevant, pop: Population, beta: float, chol, scal
     for i in range(n):
         new = proposal.log_lik[i]
         if new > -math.inf and beta * new + proposal.prior[i] >= log_u[i] + beta * pop.log_lik[i] + pop.prior[i]:
-            pop.u[i], pop.params[i] = proposal.u[i], proposal.params[i]
+            borrowed_row(pop.u, i)[:] = borrowed_row(proposal.u, i)
+            borrowed_row(pop.params, i)[:] = borrowed_row(proposal.params, i)
             pop.log_lik[i], pop.prior[i], pop.flags[i] = new, proposal.prior[i], proposal.flags[i]
             accepted += 1
     return accepted / max(n, 1), work
@@ -287,7 +290,9 @@ def _finish(rows, two_branches, relevant, pop: Population, scale: float, s: Sett
     offset = np.random.random()
     for j in range(k):
         i = min(int((j + offset) * n / k), n - 1)
-        samples.u[j], samples.params[j], samples.flags[j] = pop.u[i], pop.params[i], pop.flags[i]
+        borrowed_row(samples.u, j)[:] = borrowed_row(pop.u, i)
+        borrowed_row(samples.params, j)[:] = borrowed_row(pop.params, i)
+        samples.flags[j] = pop.flags[i]
         samples.log_lik[j], samples.prior[j] = pop.log_lik[i], pop.prior[i]
     work = 0
     for _ in range(s.final_moves):
@@ -316,8 +321,8 @@ def filter_driver(rows: NDArray, two_branches: bool, relevant: NDArray, pop: Pop
     n, d = pop.u.shape
     w = _scratch(max(n, samples.u.shape[0]), d, pop.params.shape[1])
     for i in range(n):
-        pop.prior[i] = prior_and_parameters(pop.u[i], s.ranges, relevant, s.precision, s.psi_low, s.psi_high,
-                                            pop.params[i])
+        pop.prior[i] = prior_and_parameters(borrowed_row(pop.u, i), s.ranges, relevant, s.precision, s.psi_low,
+                                            s.psi_high, borrowed_row(pop.params, i))
     work = log_likelihoods(rows, two_branches, pop.params, s.inv_sigma, s.road, np.full(n, -math.inf), pop.log_lik,
                            pop.flags)
     beta, stage, scale = 0.0, 0, s.proposal_scale
@@ -365,10 +370,10 @@ def refilter_driver(rows: NDArray, two_branches: bool, relevant: NDArray, pop: P
     ess = _ess(w.log_weights[:n], 1.0, w.log_weights[:n].max()) / n
     if not ess >= s.ess_fraction:
         return False
-    for i in range(n):
+    for i in range(n):  # the prior over this history's relevant parameters
         pop.log_lik[i], pop.flags[i] = new.log_lik[i], new.flags[i]
-        pop.prior[i] = prior_and_parameters(pop.u[i], s.ranges, relevant, s.precision, s.psi_low, s.psi_high,
-                                            new.params[i])  # the prior over this history's relevant parameters
+        pop.prior[i] = prior_and_parameters(borrowed_row(pop.u, i), s.ranges, relevant, s.precision, s.psi_low,
+                                            s.psi_high, borrowed_row(new.params, i))
     _resample(w.log_weights[:n], pop, w.resampled)
     scale, acceptance, spent = _moves(rows, two_branches, relevant, pop, 1.0, s.proposal_scale, s.moves, s, w)
     work += spent + _finish(rows, two_branches, relevant, pop, scale, s, w, samples, diagnostics)

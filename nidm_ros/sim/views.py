@@ -1,0 +1,54 @@
+"""
+Row views for the compiled kernels that skip numba's reference counting.
+
+`array[w]` in compiled code makes a view that holds a reference to the array's memory: an atomic
+increment when it is made and an atomic decrement when it goes, which numba's reference-count
+pruning removes only in simple control flow. The kernels make dozens of such views per world and
+step (`traffic.position[w]`, `neighbours[w]` …), and in the predictor the atomics were 31 % of
+NIDM's `predict` (perf on the bench scenes, session 23). `borrowed_row(array, w)` is the same view
+without a reference of its own (no meminfo, like an array numba wraps around a raw pointer): it is
+valid while `array` is, which holds wherever the kernels use it (a view made and used inside one
+call on arrays its caller owns). Never return one, or store it where it outlives the call.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, cast
+
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
+
+
+@intrinsic
+def _borrowed_row(typingctx: Any, array: types.Array, index: types.Integer) -> Any:
+    """
+    Return `array[index]` (0 ≤ index < len(array), not checked, as numba's own indexing) without a reference.
+
+    `array` (n, ...) of any dimension ≥ 2 and layout; the row keeps its dimensions, strides and dtype,
+    and is C-contiguous where `array` is.
+    """
+    if not isinstance(array, types.Array) or array.ndim < 2 or not isinstance(index, types.Integer):
+        return None
+    row_type = types.Array(array.dtype, array.ndim - 1, 'C' if array.layout == 'C' else 'A', readonly=not array.mutable)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        source = make_array(signature.args[0])(context, builder, value=args[0])
+        shape = cgutils.unpack_tuple(builder, source.shape)
+        strides = cgutils.unpack_tuple(builder, source.strides)
+        offset = builder.mul(context.cast(builder, args[1], signature.args[1], types.intp), strides[0])
+        data = builder.bitcast(builder.gep(builder.bitcast(source.data, cgutils.voidptr_t), [offset]),
+                               source.data.type)
+        row = make_array(row_type)(context, builder)
+        populate_array(row, data=data, shape=shape[1:], strides=strides[1:], itemsize=source.itemsize,
+                       meminfo=None)
+        return row._getvalue()
+
+    return row_type(array, index), codegen
+
+
+borrowed_row = cast(Callable[[Any, int], Any], _borrowed_row)
+"""`array[index]` in compiled code without a reference of its own (see the module's docstring)."""
+
+__all__ = ['borrowed_row']
