@@ -24,7 +24,8 @@ STAMP = PACKAGE / '__pycache__' / 'kernel_sources.sha256'
 
 def kernel_sources(package: Path = PACKAGE) -> list[Path]:
     """Return the package's source files that compile kernels with numba, in a fixed order."""
-    return sorted(path for path in package.rglob('*.py') if 'import numba' in path.read_text(encoding='utf-8'))
+    return sorted(path for path in package.rglob('*.py')
+                  if any(marker in path.read_text(encoding='utf-8') for marker in ('import numba', 'from numba')))
 
 
 def purge_stale(package: Path = PACKAGE) -> int:

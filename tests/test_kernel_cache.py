@@ -1,5 +1,6 @@
 """A cached kernel never outlives a change of any kernel source."""
 
+from nidm_ros import kernel_cache
 from nidm_ros.kernel_cache import purge_stale
 
 
@@ -34,3 +35,8 @@ def test_no_kernel_is_a_cached_numba_gufunc():
     cached_gufuncs = [str(path.relative_to(package)) for path in package.rglob('*.py')
                       if re.search(r'guvectorize\([^@]*cache\s*=\s*True', path.read_text(encoding='utf-8'))]
     assert not cached_gufuncs
+
+
+def test_every_module_that_compiles_or_extends_numba_counts_as_a_kernel_source():
+    sources = {path.relative_to(kernel_cache.PACKAGE).as_posix() for path in kernel_cache.kernel_sources()}
+    assert {'sim/kernel.py', 'sim/views.py', 'prediction/kernel.py', 'learning/idm_filter/sampler.py'} <= sources
