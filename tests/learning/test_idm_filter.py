@@ -11,7 +11,7 @@ from nidm_ros.data.features import CH, episode_tracks, state_channels
 from nidm_ros.learning import idm_filter as F
 from nidm_ros.learning.checkpoint import load_checkpoint, save_checkpoint
 from nidm_ros.learning.idm_filter import DIAGNOSTICS, IDMFilter, IDMFilterConfig
-from nidm_ros.learning.idm_filter.observations import _HAS_M, _SAME_M
+from nidm_ros.learning.idm_filter.observations import _HAS_M, _KIND, _SAME_M, SKIP
 from nidm_ros.learning.policy import Action, DriverPolicy
 from nidm_ros.learning.registry import default_config
 from nidm_ros.learning.scene import observable
@@ -119,6 +119,18 @@ def test_yield_flags_carry_only_to_the_same_merger():
     rows[1, 21:, CH['merger_position']] += 10.0
     same = F.observations(rows, ROAD, 1.0).rows[1, :, _SAME_M]
     assert not same[10] and same[11:20].all() and not same[20] and same[21:].all()
+
+
+def test_a_padded_history_observes_only_its_real_rows(simulated):
+    channels, truth, _ = simulated
+    padded = channels[:4].copy()
+    padded[:, :10] = padded[:, 10:11]  # a vehicle seen for 20 rows: the predictor repeats its first one
+    obs = F.observations(padded, ROAD, IDMFilterConfig().merger_jump)
+    assert (obs.rows[:, :10, _KIND] == SKIP).all() and (obs.rows[:, 10:, _KIND] != SKIP).all()
+    assert (obs.observed == 29 - 10).all()
+    full, _, _ = true_likelihood(channels[:4], truth[:4])
+    short, _, _ = true_likelihood(padded, truth[:4])
+    assert np.all(short >= full - 1e-9)  # fewer rows, fewer (non-positive) terms
 
 
 def test_the_filter_recovers_a_hand_made_driver():

@@ -8,13 +8,15 @@ kind of each row, and the parameters the history can inform.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from nidm_ros.data.features import CH, FEATURE_NAMES, N_FEATURES, scene_features
+from nidm_ros.data.features import CH, FEATURE_NAMES, N_FEATURES
+from nidm_ros.prediction.kernel import features_of, FeatureScale
 from nidm_ros.sim.attention import yields_scalar
 from nidm_ros.sim.config import DRIVER_PARAMETERS
 from nidm_ros.sim.kernel import (
@@ -27,6 +29,7 @@ from nidm_ros.sim.kernel import (
     SAFE_BRAKING,
     TIME_HEADWAY,
 )
+from nidm_ros.sim.views import borrowed_row
 
 N_PARAMETERS = len(DRIVER_PARAMETERS)
 
@@ -72,70 +75,97 @@ def observations(channels: NDArray[np.float64], road: Road, merger_jump: float) 
     Return the observations of raw history channels (B, H, len(TRACK_CHANNELS)), oldest row first.
 
     Row t's observation is the acceleration applied at row t, row t + 1's `ego_prev_accel`. A row
-    equal to the next one is padding and skipped.
+    equal to the next one is padding and skipped. Compiled (`_observe`): the predictor makes these
+    for every driver at every step.
     """
-    channels = np.asarray(channels, np.float64)
-    if channels.ndim != 3 or channels.shape[1] < 2:
-        raise ValueError(f'idm_filter: histories (B, H ≥ 2, channels) expected, got {channels.shape}')
+    channels = np.ascontiguousarray(channels, np.float64)
+    if channels.ndim != 3 or channels.shape[1] < 2 or channels.shape[2] != len(CH):
+        raise ValueError(f'idm_filter: histories (B, H ≥ 2, {len(CH)} channels) expected, got {channels.shape}')
     n, h, _ = channels.shape
-    features = scene_features(channels, np.zeros(N_FEATURES), road.ramp_end)  # (B, H, 13) unscaled
+    out = Observations(np.zeros((n, h - 1, len(OBSERVATION_COLUMNS))), np.zeros(n, np.bool_), np.zeros(n, np.bool_),
+                       np.zeros(n, np.int64), np.zeros((n, N_PARAMETERS), np.bool_))
+    _observe(channels, road, float(merger_jump), _UNSCALED, out)
+    return out
 
-    def ch(name):
-        return channels[..., CH[name]]
 
-    def feature(name):
-        return features[..., FEATURE_NAMES.index(name)]
-
-    real = np.ones((n, h), bool)
-    real[:, :-1] = np.any(channels[:, :-1] != channels[:, 1:], axis=-1)
-    main = ch('ego_lateral') >= road.lane_boundary
-    ramp_center = 2.0 * road.lane_boundary - road.main_center  # the lanes are equally wide
-    on_ramp = ch('ego_lateral') <= ramp_center + RAMP_CENTER_TOLERANCE
-    has_leader, has_merger = ch('leader_exists') > 0.5, ch('merger_exists') > 0.5
-    # the merger is the same vehicle as one row before if it is where that one would be now
-    same = np.zeros((n, h), bool)
-    expected = ch('merger_position')[:, :-1] + ch('merger_speed')[:, :-1] * road.dt
-    same[:, 1:] = (has_merger[:, 1:] & has_merger[:, :-1] & real[:, :-1]
-                   & (np.abs(ch('merger_position')[:, 1:] - expected) < merger_jump))
-    first = np.argmax(real, axis=1)  # the first real row (padding repeats it)
-    same[np.arange(n), first] = True  # the unknown yield state before it is followed in two branches
-    rows = np.zeros((n, h - 1, len(OBSERVATION_COLUMNS)))
-    t = slice(0, h - 1)
-    rows[..., _KIND] = np.where(~real[:, t], SKIP, np.where(main[:, t], OBSERVED,
-                                                            np.where(on_ramp[:, t], ON_RAMP, OFF_MAIN_ROAD)))
-    rows[..., _RAMP_GAP] = (road.ramp_end - ch('ego_position') - 0.5 * ch('ego_length'))[:, t]
-    rows[..., _ACCEL] = ch('ego_prev_accel')[:, 1:]
-    rows[..., _X], rows[..., _V] = ch('ego_position')[:, t], ch('ego_speed')[:, t]
-    rows[..., _HAS_L] = has_leader[:, t]
-    rows[..., _L_GAP] = np.where(has_leader, feature('leader_gap'), np.inf)[:, t]
-    rows[..., _L_RATE] = np.where(has_leader, feature('leader_approach_rate'), 0.0)[:, t]
-    rows[..., _L_X] = np.where(has_leader, ch('leader_position'), np.inf)[:, t]
-    rows[..., _HAS_M] = has_merger[:, t]
-    rows[..., _M_GAP], rows[..., _M_RATE] = feature('merger_gap')[:, t], feature('merger_approach_rate')[:, t]
-    rows[..., _M_X], rows[..., _M_V] = ch('merger_position')[:, t], ch('merger_speed')[:, t]
-    rows[..., _M_Y], rows[..., _M_MERGING] = ch('merger_lateral')[:, t], ch('merger_merging')[:, t] > 0.5
-    rows[..., _SAME_M] = same[:, t]
-    index = np.arange(n)
-    observed = np.isin(rows[..., _KIND], (OBSERVED, ON_RAMP)).sum(axis=1)
-    rows = np.ascontiguousarray(rows)
-    _yield_possible(rows, road)
-    two = (rows[index, np.minimum(first, h - 2), _POSSIBLE] > 0.5) & main[index, first] & (first < h - 1)
-    relevant = np.zeros((n, N_PARAMETERS), bool)
-    relevant[:, [DESIRED_SPEED, TIME_HEADWAY, MIN_GAP, MAX_ACCEL, MAX_DECEL]] = True
-    possible = ((rows[..., _KIND] == OBSERVED) & (rows[..., _POSSIBLE] > 0.5)).any(axis=1)
-    relevant[:, [POLITENESS, SAFE_BRAKING]] = possible[:, None]
-    return Observations(rows, two, same[:, -1].copy(), observed.astype(np.int64), relevant)
+_UNSCALED = FeatureScale(np.zeros(N_FEATURES), np.ones(N_FEATURES), np.zeros(N_FEATURES), 0.0)
+"""The model features as they are (`prediction.kernel.features_of` with mean 0, std 1, fill 0); the
+filter reads only the leader's and the merger's gaps and approach rates, never merger_distance_to_ramp_end."""
+_CH_EGO_X, _CH_EGO_V, _CH_EGO_PREV, _CH_EGO_Y, _CH_EGO_LEN, _CH_L_EXISTS, _CH_L_X, _CH_M_EXISTS, _CH_M_X, _CH_M_V, \
+    _CH_M_Y, _CH_M_MERGING = (CH[name] for name in (
+        'ego_position', 'ego_speed', 'ego_prev_accel', 'ego_lateral', 'ego_length', 'leader_exists',
+        'leader_position', 'merger_exists', 'merger_position', 'merger_speed', 'merger_lateral', 'merger_merging'))
+_F_L_GAP, _F_L_RATE, _F_M_GAP, _F_M_RATE = (FEATURE_NAMES.index(name) for name in (
+    'leader_gap', 'leader_approach_rate', 'merger_gap', 'merger_approach_rate'))
 
 
 @numba.njit(cache=True, error_model='numpy')
-def _yield_possible(rows: NDArray, road: Road) -> None:
-    """Fill the `yield_possible` column: the world's C-IDM rule for a driver that already yields (any parameters)."""
-    for b in range(rows.shape[0]):
-        for t in range(rows.shape[1]):
-            r = rows[b, t]
-            r[_POSSIBLE] = r[_HAS_M] > 0.5 and yields_scalar(
+def _observe(channels: NDArray, road: Road, merger_jump: float, scale: FeatureScale, out: Observations) -> None:
+    """
+    Fill `out` (zeros) from channels (B, H, C).
+
+    Per history: which rows are real (differ from the next one), the merger's identity from row to
+    row (the same vehicle if it is where the previous row's merger would be now), each row's kind,
+    the row's observation columns, the world's C-IDM rule for a driver that already yields
+    (`yield_possible`), and what the history informs.
+    """
+    n, h = channels.shape[0], channels.shape[1]
+    real, same = np.empty(h, np.bool_), np.empty(h, np.bool_)
+    features = np.empty(N_FEATURES)
+    ramp_center = 2.0 * road.lane_boundary - road.main_center  # the lanes are equally wide
+    for b in range(n):
+        c = borrowed_row(channels, b)
+        real[h - 1] = True
+        for t in range(h - 1):
+            real[t] = False
+            for k in range(c.shape[1]):
+                if c[t, k] != c[t + 1, k]:
+                    real[t] = True
+                    break
+        first = 0
+        while not real[first]:  # the first real row (padding repeats it); the last row always is
+            first += 1
+        same[0] = False
+        for t in range(1, h):
+            expected = c[t - 1, _CH_M_X] + c[t - 1, _CH_M_V] * road.dt
+            same[t] = (c[t, _CH_M_EXISTS] > 0.5 and c[t - 1, _CH_M_EXISTS] > 0.5 and real[t - 1]
+                       and abs(c[t, _CH_M_X] - expected) < merger_jump)
+        same[first] = True  # the unknown yield state before it is followed in two branches
+        rows = borrowed_row(out.rows, b)
+        observed, possible_observed = 0, False
+        for t in range(h - 1):
+            r = borrowed_row(rows, t)
+            main = c[t, _CH_EGO_Y] >= road.lane_boundary
+            on_ramp = c[t, _CH_EGO_Y] <= ramp_center + RAMP_CENTER_TOLERANCE
+            kind = SKIP if not real[t] else OBSERVED if main else ON_RAMP if on_ramp else OFF_MAIN_ROAD
+            has_leader, has_merger = c[t, _CH_L_EXISTS] > 0.5, c[t, _CH_M_EXISTS] > 0.5
+            features_of(borrowed_row(c, t), scale, features)
+            r[_KIND] = kind
+            r[_RAMP_GAP] = road.ramp_end - c[t, _CH_EGO_X] - 0.5 * c[t, _CH_EGO_LEN]
+            r[_ACCEL] = c[t + 1, _CH_EGO_PREV]
+            r[_X], r[_V] = c[t, _CH_EGO_X], c[t, _CH_EGO_V]
+            r[_HAS_L] = has_leader
+            r[_L_GAP] = features[_F_L_GAP] if has_leader else math.inf
+            r[_L_RATE] = features[_F_L_RATE] if has_leader else 0.0
+            r[_L_X] = c[t, _CH_L_X] if has_leader else math.inf
+            r[_HAS_M] = has_merger
+            r[_M_GAP], r[_M_RATE] = features[_F_M_GAP], features[_F_M_RATE]
+            r[_M_X], r[_M_V], r[_M_Y] = c[t, _CH_M_X], c[t, _CH_M_V], c[t, _CH_M_Y]
+            r[_M_MERGING] = c[t, _CH_M_MERGING] > 0.5
+            r[_SAME_M] = same[t]
+            r[_POSSIBLE] = has_merger and yields_scalar(
                 r[_X], r[_V], r[_L_X], r[_M_X], r[_M_V], r[_M_Y], r[_M_MERGING] > 0.5, True, True, 0.0, 0.5, -4.0,
                 3.0, road.ramp_start, road.main_center, road.lane_boundary, road.lateral_speed)
+            observed += kind == OBSERVED or kind == ON_RAMP
+            possible_observed = possible_observed or (kind == OBSERVED and r[_POSSIBLE] > 0.5)
+        out.observed[b] = observed
+        out.two_branches[b] = (rows[min(first, h - 2), _POSSIBLE] > 0.5 and c[first, _CH_EGO_Y] >= road.lane_boundary
+                               and first < h - 1)
+        out.same_merger_now[b] = same[h - 1]
+        relevant = borrowed_row(out.relevant, b)
+        for j in (DESIRED_SPEED, TIME_HEADWAY, MIN_GAP, MAX_ACCEL, MAX_DECEL):
+            relevant[j] = True
+        relevant[POLITENESS] = relevant[SAFE_BRAKING] = possible_observed
 
 
 __all__ = ['N_PARAMETERS', 'OBSERVATION_COLUMNS', 'OBSERVED', 'OFF_MAIN_ROAD', 'ON_RAMP', 'Observations', 'SKIP',
