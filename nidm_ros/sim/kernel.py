@@ -159,7 +159,7 @@ def decisions_like(shape: tuple[int, int]) -> Decisions:
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def world_traffic(traffic: Traffic, w: int) -> Traffic:
-    """Return world w's rows of `traffic`, (V,) each and params (V, ·), as borrowed views (`sim.views`)."""
+    """Return world w's rows of `traffic`, (V,) each and params (V, ·), as borrowed views (compiled callers only)."""
     return Traffic(borrowed_row(traffic.position, w), borrowed_row(traffic.speed, w), borrowed_row(traffic.lateral, w),
                    borrowed_row(traffic.lane, w), borrowed_row(traffic.merge_state, w),
                    borrowed_row(traffic.attended, w), borrowed_row(traffic.exists, w), borrowed_row(traffic.length, w),
@@ -168,7 +168,7 @@ def world_traffic(traffic: Traffic, w: int) -> Traffic:
 
 @numba.njit(cache=True, error_model='numpy', inline='always')
 def world_decisions(out: Decisions, w: int) -> Decisions:
-    """Return world w's rows of `out`, (V,) each, as borrowed views (`sim.views`)."""
+    """Return world w's rows of `out`, (V,) each, as borrowed views (`sim.views`; compiled callers only)."""
     return Decisions(borrowed_row(out.demand, w), borrowed_row(out.accel, w), borrowed_row(out.attention, w),
                      borrowed_row(out.merge_decision, w), borrowed_row(out.collision, w), borrowed_row(out.leader, w),
                      borrowed_row(out.merger, w), borrowed_row(out.invalid, w), borrowed_row(out.accel_ramp, w),
