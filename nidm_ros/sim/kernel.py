@@ -24,9 +24,9 @@ The functions run per world or per vehicle (`drive`, `advance`, MOBIL, collision
 inlined into their callers (`inline='always'`) and take one world's rows (`world_traffic`,
 `world_decisions`: (V,) views borrowed with `sim.views.borrowed_row`). Numba counts the references of
 every array a compiled call is handed, or an inlined one is assigned, and of every view it makes, each
-an atomic operation: with W worlds of a few vehicles those were the largest single cost of a step (31 %
-of NIDM's `predict` in session 23, by perf; bench/bench_simulator.py and bench/bench_inference.py,
-before and after). Borrowed views have no reference to count.
+an atomic operation: with W worlds of a few vehicles those were the largest single cost of a step
+(bench/bench_simulator.py's loop / reference ratio and bench/bench_inference.py, before and after).
+Borrowed views have no reference to count.
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ Row views for the compiled kernels that skip numba's reference counting.
 `array[w]` in compiled code makes a view that holds a reference to the array's memory: an atomic
 increment when it is made and an atomic decrement when it goes, which numba's reference-count
 pruning removes only in simple control flow. The kernels make dozens of such views per world and
-step (`traffic.position[w]`, `neighbours[w]` …), and in the predictor the atomics were 31 % of
-NIDM's `predict` (perf on the bench scenes, session 23). `borrowed_row(array, w)` is the same view
+step (`traffic.position[w]`, `neighbours[w]` …), and in the predictor those atomics were the largest
+single cost of NIDM's `predict` (a perf profile, session 23). `borrowed_row(array, w)` is the same view
 without a reference of its own (no meminfo, like an array numba wraps around a raw pointer): it is
 valid while `array` is, which holds wherever the kernels use it (a view made and used inside one
 call on arrays its caller owns). Never return one, or store it where it outlives the call.
