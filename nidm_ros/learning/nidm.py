@@ -110,9 +110,14 @@ class NIDMConfig:
     """σ_m, the standard deviation of a per-rollout offset on the attention's merger logit, drawn
     once per rollout beside Z, in training and at test time alike [logit units]. It spreads when
     the samples start to yield to a merger (0: none, the paper's model)."""
+    theta_noise: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    """σ_θ per IDM parameter (IDM_PARAMETERS order): the standard deviation of a per-rollout offset on the
+    decoded parameter's logit (its position ψ̃ within its range, eq. 5's δ·x), drawn once per rollout
+    beside Z, in training and at test time alike [logit units]. It spreads the θ samples without the
+    latent (issue 13's θ_IDM noise; 0: none, the paper's model)."""
 
     FINE_TUNABLE: ClassVar[tuple[str, ...]] = ('kl_weight', 'prior_rollout_fraction', 'prior_temperature',
-                                               'merger_logit_noise', 'accel_clip')
+                                               'merger_logit_noise', 'theta_noise', 'accel_clip')
     """Fields a fine-tune (`nidm train --init --set`) may change: none of them changes a weight's shape or meaning
     (accel_clip bounds the IDM layer's output, not a weight)."""
 
@@ -121,6 +126,12 @@ class NIDMConfig:
             raise ConfigError(f'nidm: prior_temperature must be > 0, got {self.prior_temperature}')
         if not (self.merger_logit_noise >= 0.0 and math.isfinite(self.merger_logit_noise)):
             raise ConfigError(f'nidm: merger_logit_noise must be finite and ≥ 0, got {self.merger_logit_noise}')
+        noise = tuple(self.theta_noise)
+        if len(noise) != len(self.parameter_bounds) or not all(
+                isinstance(x, (int, float)) and math.isfinite(x) and x >= 0.0 for x in noise):
+            raise ConfigError(f'nidm: theta_noise needs {len(self.parameter_bounds)} finite values ≥ 0 (one per IDM '
+                              f'parameter), got {self.theta_noise}')
+        object.__setattr__(self, 'theta_noise', tuple(float(x) for x in noise))
         if not self.accel_clip > 0.0:
             raise ConfigError(f'nidm: accel_clip must be > 0, got {self.accel_clip}')
         if not 0.0 <= self.prior_rollout_fraction <= 1.0:
@@ -252,9 +263,17 @@ class IDMDecoder(nn.Module):
         self.bounds = cast(ParameterBounds, tuple(tuple(b) for b in bounds))  # (low, high) pairs
         self.net = nn.Sequential(nn.Linear(latent_dim, hidden), nn.LeakyReLU(slope), nn.Linear(hidden, len(bounds)))
 
-    def forward(self, latent: torch.Tensor) -> torch.Tensor:
-        """(N, latent_dim) -> (N, 5) θ_IDM in IDM_PARAMETERS order."""
-        return bounded_parameters(self.net(latent), self.bounds)
+    def forward(self, latent: torch.Tensor, logit_offset: torch.Tensor | None = None) -> torch.Tensor:
+        """
+        (N, latent_dim) -> (N, 5) θ_IDM in IDM_PARAMETERS order.
+
+        :param logit_offset: (N, 5) added to each parameter's logit δ·x (NIDMConfig.theta_noise), or None.
+        """
+        logits = self.net(latent)  # (N, 5) x, the parameter at sigmoid(δ·x) of its range
+        if logit_offset is not None:
+            slope = logits.new_tensor([4.0 / (aggressive - timid) for aggressive, timid in self.bounds])  # δ
+            logits = logits + logit_offset / slope
+        return bounded_parameters(logits, self.bounds)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -392,7 +411,11 @@ class NIDM(LatentRolloutPolicy):
         noise = self.config.merger_logit_noise
         offset = noise * torch.randn(len(latent), generator=generator, dtype=latent.dtype) if noise > 0.0 \
             else latent.new_zeros(len(latent))  # (N,)
-        return NIDMState(latent=latent, parameters=self.idm(latent),
+        theta_offset = None
+        if any(self.config.theta_noise):  # (N, 5) σ_θ·ε, drawn after the merger's offset
+            sigma = latent.new_tensor(self.config.theta_noise)
+            theta_offset = sigma * torch.randn((len(latent), len(sigma)), generator=generator, dtype=latent.dtype)
+        return NIDMState(latent=latent, parameters=self.idm(latent, theta_offset),
                          attention_context=self.attention.context(latent, h_x), merger_offset=offset)
 
     def act(self, state: NIDMState, features: torch.Tensor, channels: torch.Tensor) -> tuple[Action, NIDMState]:

@@ -83,6 +83,23 @@ def test_nidm_parameters_lie_in_the_simulator_ranges(dataset, data):
         assert (theta[:, i] >= min(a, b)).all() and (theta[:, i] <= max(a, b)).all()
 
 
+def test_theta_noise_spreads_only_the_named_parameters_within_their_ranges(dataset, data):
+    policy = tiny_policy('nidm', dataset)
+    noisy = build_policy('nidm', dataclasses.replace(policy.config, theta_noise=(1.0, 1.0, 0.0, 0.0, 0.0)),
+                         dataset.scaler)
+    noisy.load_state_dict(policy.state_dict())
+    history = data.batch(data.train_index[:1]).history
+    quiet = policy.idm_parameters(policy.begin(history, 2000, generator=torch.Generator().manual_seed(5)))
+    spread = noisy.idm_parameters(noisy.begin(history, 2000, generator=torch.Generator().manual_seed(5)))
+    assert (spread[:, :2].std(0) > 1.2 * quiet[:, :2].std(0)).all()  # v_des and T: wider
+    assert torch.equal(spread[:, 2:], quiet[:, 2:])  # the same Z: the others unchanged
+    for i, (a, b) in enumerate(noisy.config.parameter_bounds):
+        assert (spread[:, i] >= min(a, b)).all() and (spread[:, i] <= max(a, b)).all()
+    for bad in ((1.0, 1.0), (-0.1, 0.0, 0.0, 0.0, 0.0), (float('nan'), 0.0, 0.0, 0.0, 0.0)):
+        with pytest.raises(ConfigError, match='theta_noise'):
+            dataclasses.replace(policy.config, theta_noise=bad)
+
+
 def nidm_step(policy, batch, edit):
     features, channels = first_step(batch)
     channels = channels.clone()
