@@ -319,8 +319,9 @@ def neighbours_by_sweep(x: NDArray, lane: NDArray, merge_state: NDArray, exists:
                         out: NDArray) -> None:
     """`find_neighbours_of` by one sweep front to back with a place kept in each lane (linear bar the sort)."""
     n = x.shape[0]
-    scratch = np.empty((4, n), dtype=np.int64)
-    order, main, ramp, side = scratch[0], scratch[1], scratch[2], scratch[3]
+    scratch = np.empty((4, n), dtype=np.int64)  # its rows borrowed: the inlined helpers get them per vehicle
+    order, main = borrowed_row(scratch, 0), borrowed_row(scratch, 1)
+    ramp, side = borrowed_row(scratch, 2), borrowed_row(scratch, 3)
     n_side = 0
     for j in range(n):  # the merge-side vehicles in index order (the merger's ties go to the lower index)
         for c in range(len(NEIGHBOUR_ROLES)):
