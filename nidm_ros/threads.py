@@ -39,6 +39,10 @@ def limit_threads(threads: int = 1) -> bool:
         from threadpoolctl import threadpool_limits
     except ImportError:
         return False
+    # threadpoolctl limits the libraries loaded so far. numba's np.dot calls scipy's own OpenBLAS (through
+    # scipy.linalg.cython_blas), which is loaded only when a kernel first needs it: load it now, or the
+    # compiled rollout's products run on one spinning thread per core (seen in session 23 with perf)
+    import scipy.linalg.cython_blas  # noqa: F401
     _LIMITS.append(threadpool_limits(limits=threads, user_api='blas'))
     return True
 

@@ -52,7 +52,7 @@ from nidm_ros.sim.kernel import (
     world_decisions,
     world_traffic,
 )
-from nidm_ros.sim.views import borrowed_row
+from nidm_ros.sim.views import borrowed, borrowed_row
 
 AUTHORS_COLLISION_DISTANCE = 3.0
 """The authors' collision criterion: centre distance to the leader or a deciding merger ≤ 3 m [m]."""
@@ -456,6 +456,10 @@ def rollout_compiled(traffic: Traffic, neighbours: NDArray, road: Road, scripts:
 
     :return: the row-steps the policy's network ran for.
     """
+    # the caller's arrays, borrowed (sim.views): no call or view below counts references to them
+    traffic, neighbours, scripts, prev_accel, rows = borrowed(traffic), borrowed(neighbours), borrowed(scripts), \
+        borrowed(prev_accel), borrowed(rows)
+    scale, net, head, out = borrowed(scale), borrowed(net), borrowed(head), borrowed(out)
     n_worlds, n_vehicles = traffic.position.shape
     decisions, controlled, commands = step_scratch(n_worlds, n_vehicles)
     actions = np.zeros(rows.world.shape[0])
@@ -481,6 +485,10 @@ def rollout_world(traffic: Traffic, neighbours: NDArray, road: Road, scripts: Sc
     The rows (the ones a policy handed its parameters to the world for) get C-IDM's decisions as their
     attention; `nobody` is an empty Rows (no command replaces a driver's demand).
     """
+    # the caller's arrays, borrowed (sim.views), as in rollout_compiled
+    traffic, neighbours, scripts, prev_accel, rows = borrowed(traffic), borrowed(neighbours), borrowed(scripts), \
+        borrowed(prev_accel), borrowed(rows)
+    nobody, out = borrowed(nobody), borrowed(out)
     n_worlds, n_vehicles = traffic.position.shape
     decisions, controlled, commands = step_scratch(n_worlds, n_vehicles)
     policy_driven = np.zeros((n_worlds, n_vehicles), dtype=np.bool_)

@@ -51,4 +51,38 @@ def _borrowed_row(typingctx: Any, array: types.Array, index: types.Integer) -> A
 borrowed_row = cast(Callable[[Any, int], Any], _borrowed_row)
 """`array[index]` in compiled code without a reference of its own (see the module's docstring)."""
 
-__all__ = ['borrowed_row']
+
+def _borrow(context: Any, builder: Any, value_type: Any, value: Any) -> Any:
+    """Return the value with every array in it (itself, or a tuple's members, recursively) without its meminfo."""
+    if isinstance(value_type, types.Array):
+        source = make_array(value_type)(context, builder, value=value)
+        view = make_array(value_type)(context, builder)
+        populate_array(view, data=source.data, shape=cgutils.unpack_tuple(builder, source.shape),
+                       strides=cgutils.unpack_tuple(builder, source.strides), itemsize=source.itemsize, meminfo=None)
+        return view._getvalue()
+    if isinstance(value_type, types.BaseTuple):
+        members: list[Any] = list(cast(Any, value_type))  # the members' types
+        for k, member in enumerate(members):
+            value = builder.insert_value(value, _borrow(context, builder, member, builder.extract_value(value, k)), k)
+    return value
+
+
+@intrinsic
+def _borrowed(typingctx: Any, value: Any) -> Any:
+    """`value` (an array, or a tuple or NamedTuple of arrays and scalars) with every array borrowed."""
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return _borrow(context, builder, signature.args[0], args[0])
+
+    return value(value), codegen
+
+
+borrowed = cast(Callable[[Any], Any], _borrowed)
+"""
+`borrowed(value)`: the same arrays (an array, or every array of a tuple or NamedTuple, nested ones too)
+without references of their own. For a compiled function's arguments, which its Python caller holds for
+the whole call: borrow them once at the top, and no call or view below counts references to them. Never
+borrow an array the function allocated itself (numba frees it after its last use, the borrowed copy
+still pointing at it).
+"""
+
+__all__ = ['borrowed', 'borrowed_row']
