@@ -1,5 +1,5 @@
 """
-Row views for the compiled kernels that skip numba's reference counting.
+Views for the compiled kernels that skip numba's reference counting: `borrowed_row` and `borrowed`.
 
 `array[w]` in compiled code makes a view that holds a reference to the array's memory: an atomic
 increment when it is made and an atomic decrement when it goes, which numba's reference-count
