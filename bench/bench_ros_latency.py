@@ -13,6 +13,10 @@ samples, 5 s horizon by default), with no OMP_NUM_THREADS or any other variable 
 set (any such variable of this shell is removed), in a private ROS domain with discovery on
 localhost, and publishes scenes of one simulated episode (6 vehicles by default) from this process:
 
+0. the ROS path alone, the latency's baseline: bench/ros_echo.py answers each scene with a prebuilt
+   PredictionArray of the same size (the predictor's reply to one of these scenes), over the same
+   transport, topics and QoS, from its subscription callback and through a worker thread as the
+   predictor does; one scene at a time, p50 / p99 (what the predictor has above it is its own work);
 1. latency: one scene at a time; time from publishing a scene to receiving its prediction
    (matched by stamp), p50 / p99 / max, next to the predictor's own compute_time and the core's
    predict() timed in this process on the same scenes before the node starts, one after the other and
@@ -44,6 +48,7 @@ import time
 
 import common
 import numpy as np
+from numpy.typing import NDArray
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # the source tree
@@ -206,6 +211,64 @@ def stream_at(bench: Bench, scenes, offset: int, rate: float) -> dict:
                            'max': float(latency.max())} if len(latency) else {}}
 
 
+def reply_template(checkpoint: Path, scenes, samples: int, horizon: int, path: Path) -> int:
+    """Serialise to `path` the PredictionArray the predictor publishes for scene 30 (after 30 of history); its bytes."""
+    from rclpy.serialization import serialize_message
+
+    from nidm_ros.nodes.conversions import prediction_message, scene_from_message
+    from nidm_ros.prediction.service import PredictorConfig, ScenePredictor
+
+    core = ScenePredictor.from_checkpoint(str(checkpoint), PredictorConfig(samples=samples, horizon_steps=horizon))
+    for message in scenes[:31]:
+        core.update(scene_from_message(message))
+    forecast, _ = core.publishable(core.predict())
+    data = serialize_message(prediction_message(forecast, scenes[30].header, core.model_name, core.model_version,
+                                                0.0))
+    path.write_bytes(data)
+    return len(data)
+
+
+def one_at_a_time(bench: Bench, stream, count: int) -> tuple[NDArray, NDArray]:
+    """Publish `count` scenes one after the other, each when the last one's answer arrived: latency, compute [ms]."""
+    bench.received.clear()
+    for message in stream[:count]:
+        before = len(bench.received)
+        bench.publish(message)
+        if not bench.wait_for(lambda before=before: len(bench.received) > before, timeout=30):
+            raise SystemExit('no prediction within 30 s')
+        bench.spin(0.005)
+    return (np.array([r[1] for r in bench.received]) * 1e3, np.array([r[2] for r in bench.received]) * 1e3)
+
+
+def ros_path_alone(bench: Bench, env: dict, template: Path, scenes, offset: int, count: int) -> dict:
+    """
+    Time the latency's baseline: ros_echo.py answering each scene with the template, in each of its modes.
+
+    :return: per mode, the latency p50 / p99 [ms] of `count` scenes (after 30 unmeasured ones).
+    """
+    results = {}
+    for mode in ('callback', 'worker'):
+        echo = subprocess.Popen([sys.executable, str(ROOT / 'bench' / 'ros_echo.py'), str(template), mode], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            if not bench.wait_for(lambda: bench.scenes.get_subscription_count() > 0, timeout=60):
+                raise SystemExit('ros_echo.py did not subscribe within 60 s')
+            stream = restamped(scenes, offset)
+            offset += len(scenes) + 100
+            one_at_a_time(bench, stream, 30)  # unmeasured: the first messages of a connection are slower
+            latency, _ = one_at_a_time(bench, stream[30:], count)
+            results[mode] = {'p50': float(np.median(latency)), 'p99': float(np.quantile(latency, 0.99))}
+        finally:
+            echo.send_signal(signal.SIGINT)
+            try:
+                echo.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                echo.kill()
+        if not bench.wait_for(lambda: bench.scenes.get_subscription_count() == 0, timeout=30):
+            raise SystemExit('ros_echo.py still subscribed 30 s after it was stopped')
+    return results
+
+
 def installed_copy_is_current() -> bool:
     """Whether the nidm_ros that `ros2 run` starts (the venv's) is this source tree's (scripts/setup.sh)."""
     import hashlib
@@ -267,6 +330,17 @@ def main() -> int:
     paced = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, min(args.count, 50),
                         fused=not args.no_fused, period=0.1)  # one scene per 100 ms, as the simulator sends them
     generic = core_timing(checkpoint, scenes, args.samples, args.horizon_steps, 20, fused=False)
+    template = Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_reply_{os.getpid()}.cdr'
+    reply_bytes = reply_template(checkpoint, scenes, args.samples, args.horizon_steps, template)
+    bench = Bench()
+    try:  # the baseline: the ROS path alone, before the predictor starts (it would answer the same scenes)
+        ros_alone = ros_path_alone(bench, env, template, scenes, 100_000, args.count)
+    except BaseException:
+        bench.node.destroy_node()
+        bench.rclpy.try_shutdown()
+        raise
+    finally:
+        template.unlink(missing_ok=True)
     log = open(Path(os.environ.get('TMPDIR', '/tmp')) / f'bench_predictor_{os.getpid()}.log', 'w')
     predictor = subprocess.Popen(
         [ros2, 'run', 'nidm_ros', 'predictor', '--ros-args', '-p', f'checkpoint:={checkpoint}',
@@ -281,9 +355,8 @@ def main() -> int:
                      'core_predict_paced_ms': {'p50': 1e3 * float(np.median(paced)),
                                                'p99': 1e3 * float(np.quantile(paced, 0.99))},
                      'core_predict_generic_ms': {'p50': 1e3 * float(np.median(generic))}}
-    bench = None
+    results['ros_path_alone_ms'] = {**ros_alone, 'reply_bytes': reply_bytes}
     try:
-        bench = Bench()
         if not bench.wait_for(lambda: bench.scenes.get_subscription_count() > 0, timeout=120):
             raise SystemExit('the predictor did not subscribe within 120 s:\n' + Path(log.name).read_text()[-2000:])
         # 1. latency, one scene at a time (after 30 scenes of history)
@@ -293,15 +366,7 @@ def main() -> int:
             bench.spin(0.01)
         bench.wait_for(lambda: bench.received, timeout=60)
         bench.spin(0.5)
-        bench.received.clear()
-        for message in stream[30:30 + args.count]:
-            before = len(bench.received)
-            bench.publish(message)
-            if not bench.wait_for(lambda before=before: len(bench.received) > before, timeout=30):
-                raise SystemExit('no prediction within 30 s')
-            bench.spin(0.005)
-        latency = np.array([r[1] for r in bench.received]) * 1e3
-        compute = np.array([r[2] for r in bench.received]) * 1e3
+        latency, compute = one_at_a_time(bench, stream[30:], args.count)
         results['latency_ms'] = {'p50': float(np.median(latency)), 'p99': float(np.quantile(latency, 0.99)),
                                  'max': float(latency.max()), 'count': int(len(latency))}
         results['node_compute_time_ms'] = {'p50': float(np.median(compute)), 'p99': float(np.quantile(compute, 0.99))}
@@ -374,9 +439,8 @@ def main() -> int:
                                'rss_mib_before': rss_before, 'rss_mib_after': rss_after,
                                'dropped_reported': bench.diagnostics.get('scenes_dropped', '')}
     finally:
-        if bench is not None:
-            bench.node.destroy_node()
-            bench.rclpy.try_shutdown()
+        bench.node.destroy_node()
+        bench.rclpy.try_shutdown()
         predictor.send_signal(signal.SIGINT)
         try:
             predictor.wait(timeout=20)
@@ -406,6 +470,12 @@ def main() -> int:
           f'{paced_ms["p50"]:.1f} ms, p99 {paced_ms["p99"]:.1f} ms at one scene per 100 ms (DDS and the node add '
           f'{lat["p50"] - paced_ms["p50"]:.1f} ms at p50 to the paced core, end-to-end / paced core = '
           f'{lat["p50"] / paced_ms["p50"]:.2f})')
+    alone = results['ros_path_alone_ms']
+    print(f'  baseline, the ROS path alone (an echo node answering with a {alone["reply_bytes"] / 1e6:.2f} MB '
+          f'PredictionArray): p50 {alone["callback"]["p50"]:.1f} ms, p99 {alone["callback"]["p99"]:.1f} ms from its '
+          f'callback; p50 {alone["worker"]["p50"]:.1f} ms, p99 {alone["worker"]["p99"]:.1f} ms through a worker '
+          f'thread, as the predictor (end-to-end / ROS path alone = {lat["p50"] / alone["worker"]["p50"]:.2f} at '
+          f"p50; the rest is the node's own work)")
     generic_ms = results['core_predict_generic_ms']['p50']
     print(f"  baseline: the core's predict() with the generic joint_rollout (fused=False) p50 {generic_ms:.1f} ms; "
           f'fused / generic = {core_ms["p50"] / generic_ms:.3f}')

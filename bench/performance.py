@@ -168,7 +168,10 @@ def ros_section(figures: dict) -> list[str]:
         lat, node, core = f['latency_ms'], f['node_compute_time_ms'], f['core_predict_ms']
         over = f['overload']
         paced = f'{f["core_predict_paced_ms"]["p50"]:.1f}' if 'core_predict_paced_ms' in f else '–'
-        rows.append([f'{f["vehicles"]} x {f["samples"]}', f'{lat["p50"]:.1f} / {lat["p99"]:.1f}',
+        alone = f.get('ros_path_alone_ms')
+        ros = (f'{alone["callback"]["p50"]:.1f} / {alone["callback"]["p99"]:.1f}; {alone["worker"]["p50"]:.1f} / '
+               f'{alone["worker"]["p99"]:.1f}') if alone else '–'
+        rows.append([f'{f["vehicles"]} x {f["samples"]}', f'{lat["p50"]:.1f} / {lat["p99"]:.1f}', ros,
                      f'{node["p50"]:.1f} / {node["p99"]:.1f}', f'{core["p50"]:.1f} / {paced}',
                      f'{f["max_rate_without_drops_hz"]:g}', f'{over["latency_ms_p99"]:.1f}',
                      f'{over["rss_mib_before"]:.0f} → {over["rss_mib_after"]:.0f}'])
@@ -177,8 +180,12 @@ def ros_section(figures: dict) -> list[str]:
             f'({model}) started as `ros2 run` starts it, scenes published over DDS on localhost, latency from '
             'publishing a scene to receiving its prediction [ms]; the core alone is timed in the bench process '
             "before the node starts, back to back and at the simulator's one scene per 100 ms (an idle core runs a "
-            'prediction slower on this kind of machine):', '',
-            *_table(['vehicles x samples', 'latency p50 / p99', 'node compute p50 / p99',
+            'prediction slower on this kind of machine). The baseline, the ROS path alone: an echo node '
+            '(bench/ros_echo.py) answers each scene with a PredictionArray of the same size over the same transport, '
+            "from its subscription callback and through a worker thread as the predictor does; the predictor's "
+            "latency above it is the node's own work:", '',
+            *_table(['vehicles x samples', 'latency p50 / p99', 'ROS path alone p50 / p99: callback; worker',
+                     'node compute p50 / p99',
                      'core predict p50, one after the other / one per 100 ms',
                      'highest rate without drops [Hz]', 'p99 at 10x overload', 'RSS under overload [MiB]'], rows)]
 
