@@ -170,6 +170,33 @@ def _copied(values):
     return values
 
 
+def garbage_collection(repeats: int = 3) -> dict:
+    """
+    Time a full garbage collection of this process (the models loaded), then with what it holds frozen.
+
+    The nodes freeze what starting made (`gc.freeze` in nidm_ros.nodes.runtime.run_node): a full collection
+    that falls between two scenes then walks only what was made since.
+    """
+    import gc
+
+    def collect_ms() -> float:
+        times = []
+        for _ in range(repeats):
+            started = time.perf_counter()
+            gc.collect()
+            times.append(1e3 * (time.perf_counter() - started))
+        return float(np.median(times))
+
+    tracked = len(gc.get_objects())
+    unfrozen = collect_ms()
+    gc.freeze()
+    try:
+        frozen = collect_ms()
+    finally:
+        gc.unfreeze()
+    return {'objects': tracked, 'full_collection_ms': unfrozen, 'frozen_full_collection_ms': frozen}
+
+
 def affordable(config, vehicles: int, samples: int, compiled: bool) -> bool:
     """
     Say whether to time a case: skip where one prediction takes seconds.
@@ -221,6 +248,10 @@ def main() -> None:
             rows[f'{vehicles}x{samples}'] = row
             print_row(model, vehicles, samples, row, info_machine)
         figures['models'][model] = {'network_flops_per_row_step': common.network_flops(policy, HISTORY), 'rows': rows}
+    collection = figures['garbage_collection'] = garbage_collection()
+    print(f"a full garbage collection of this process ({collection['objects']} objects): "
+          f"{collection['full_collection_ms']:.1f} ms; with them frozen, as the nodes freeze what starting made: "
+          f"{collection['frozen_full_collection_ms']:.2f} ms", flush=True)
     common.write_json(args.json, figures)
 
 

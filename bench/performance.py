@@ -97,7 +97,18 @@ def inference_section(f: dict) -> list[str]:
             'the measured one-thread matmul peak: no implementation of the same arithmetic that runs no faster than '
             'that peak gets below it.', '',
             'Targets (6 × 20 p50): NIDM ≤ 1.5 ms, every other model ≤ 5 ms; 50 × 20: NIDM ≤ 8 ms.', '',
-            *parts_section(f)]
+            *parts_section(f), *collection_section(f)]
+
+
+def collection_section(f: dict) -> list[str]:
+    """Say what a full garbage collection costs in the benchmark's process, and with its objects frozen."""
+    gc = f.get('garbage_collection')
+    if not gc:
+        return []
+    return [f"A full garbage collection of the benchmark's process ({gc['objects']:,} objects, the models loaded) "
+            f"takes {gc['full_collection_ms']:.1f} ms, {gc['frozen_full_collection_ms']:.2f} ms with them frozen: "
+            'every node freezes what starting made (`gc.freeze` in nidm_ros/nodes/runtime.py), so a collection '
+            'that falls between two scenes walks only what the node made since.', '']
 
 
 def parts_section(f: dict) -> list[str]:

@@ -138,6 +138,9 @@ class DriverPolicy(nn.Module):
     """Base class of NIDM, the baselines and the Bayesian filter."""
 
     model_name: str = 'policy'
+    reads_channels: bool = False
+    """Whether `begin` reads the history's raw channels (a Bayesian filter does; the learned models read the
+    standardized features only): a rollout passes them only then."""
     step_network_on_every_row: bool = True
     """Whether the exported step network runs for every rollout at every step (NIDM's runs only where
     the merger can be followed): the rollout then picks the compiled loop or torch by the row count."""

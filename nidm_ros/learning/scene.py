@@ -10,6 +10,10 @@ a model sees exactly the same numbers whichever of them drives it.
 
 from __future__ import annotations
 
+from typing import TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
 import torch
 
 from nidm_ros.data.dataset import Scaler
@@ -55,11 +59,18 @@ class FeatureScaler:
         return self.standardize(scene_features(channels, self.fill, self.ramp_end, xp=torch))
 
 
-def observable(channels: torch.Tensor) -> torch.Tensor:
-    """Return the channels with UNOBSERVED_CHANNELS set to zero, (..., C) -> (..., C)."""
-    keep = torch.ones(len(TRACK_CHANNELS), dtype=channels.dtype, device=channels.device)
-    keep[[CH[name] for name in UNOBSERVED_CHANNELS]] = 0.0
-    return channels * keep
+_OBSERVED = np.array([0.0 if name in UNOBSERVED_CHANNELS else 1.0 for name in TRACK_CHANNELS])
+"""(C,) 1 for every channel a policy may see, 0 for UNOBSERVED_CHANNELS."""
+
+
+Channels = TypeVar('Channels', torch.Tensor, NDArray[np.float64])
+
+
+def observable(channels: Channels) -> Channels:
+    """Return the channels with UNOBSERVED_CHANNELS set to zero, (..., C) -> (..., C): a tensor or a numpy array."""
+    if isinstance(channels, np.ndarray):
+        return channels * _OBSERVED
+    return channels * torch.as_tensor(_OBSERVED, dtype=channels.dtype, device=channels.device)
 
 
 _EGO_INDEX = torch.tensor([CH[name] for name in EGO_STATE_CHANNELS])

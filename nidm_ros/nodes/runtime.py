@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 from typing import Callable
@@ -46,6 +47,10 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
     try:
         node = make_node()
         warn_unknown_parameters(node)
+        # what starting made (the model, torch's, numpy's and rclpy's modules: a few hundred thousand objects)
+        # lives as long as the process: frozen out of the garbage collector, a full collection while the node
+        # runs (between two scenes) walks only what the node made since, not all of it (bench/bench_inference.py)
+        gc.freeze()
         finished = getattr(node, 'finished', None)
         if finished is not None:
             rclpy.spin_until_future_complete(node, finished)

@@ -179,7 +179,8 @@ def joint_rollout(policy: DriverPolicy, scaler: Scaler | None, state: TrafficSta
     idm = latent = network_steps = None
     has_attention = n_rows > 0
     with torch.no_grad():
-        channels = None if history_channels is None else observable(torch.as_tensor(history_channels, dtype=dtype))
+        channels = None if history_channels is None or not policy.reads_channels else \
+            observable(torch.as_tensor(history_channels, dtype=dtype))
         begun = policy.begin(torch.as_tensor(history, dtype=dtype), k, generator=generator,
                              channels=channels) if n_rows else None
         own_parameters = policy.world_parameters(begun) if n_rows else None

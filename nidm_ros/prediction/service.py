@@ -552,7 +552,7 @@ def _posterior_mergers(drivers: Drivers, driven: NDArray[np.bool_], histories: l
     ramp = drivers.starts_on_ramp & drivers.exists & ~driven  # (E, V)
     if not ramp.any():
         return params
-    channels = observable(torch.as_tensor(np.concatenate(histories))).double().numpy()  # (R, H, C)
+    channels = observable(np.concatenate(histories).astype(np.float64, copy=False))  # (R, H, C)
     drawn = merger_filter.posterior(channels, np.random.default_rng(seed_of(generator)), samples).sample_parameters
     r = 0
     for e, vehicles in enumerate(ramp):  # (R, K, 8) in episode, then vehicle order

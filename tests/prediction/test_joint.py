@@ -7,10 +7,11 @@ import pytest
 import torch
 
 from nidm_ros.configuration import ConfigError
-from nidm_ros.data.features import scene_features, standardize, state_channels
+from nidm_ros.data.features import CH, scene_features, standardize, state_channels, TRACK_CHANNELS
 from nidm_ros.evaluation.closed_loop import SimulatorPolicy
 from nidm_ros.learning.checkpoint import load_checkpoint
 from nidm_ros.learning.policy import Action, DriverPolicy
+from nidm_ros.learning.scene import UNOBSERVED_CHANNELS
 from nidm_ros.prediction import joint, kernel
 from nidm_ros.prediction.joint import feature_scale, joint_rollout, no_scripts
 from nidm_ros.prediction.scene import MergePlan
@@ -180,6 +181,42 @@ def test_the_policys_features_in_the_kernel_are_the_datasets(shipped):
                            info.scaler)
     np.testing.assert_allclose(features, expected, rtol=1e-12, atol=1e-12)
     assert (expected_channels[:, 12] > 0.5).sum() > 5  # mergers present in some rows
+
+
+class ChannelProbe(DriverPolicy):
+    """Brakes gently; records the channels `begin` was given."""
+
+    model_name = 'probe'
+
+    def __init__(self, reads_channels: bool):
+        super().__init__()
+        self.reads_channels, self.given = reads_channels, []
+
+    def begin(self, history, samples, future=None, generator=None, channels=None):
+        self.given.append(channels)
+        return history.shape[0] * samples
+
+    def act(self, state, features, channels):
+        return Action(torch.full((state,), -0.5), None), state
+
+
+@pytest.mark.parametrize('reads', [False, True])
+def test_the_raw_history_channels_reach_only_a_policy_that_reads_them_with_the_unobserved_ones_zeroed(reads):
+    config, state, drivers, prev = traffic_at(40, episodes=2)
+    driven = followers(state, drivers, config)
+    b = int(driven.sum())
+    channels = np.random.default_rng(1).normal(size=(b, 30, len(TRACK_CHANNELS))) + 5.0
+    policy = ChannelProbe(reads)
+    result = joint_rollout(policy, None, state, drivers, prev, driven, np.zeros((b, 30, 13)), 2, 5, config,
+                           history_channels=channels)
+    assert result.path == 'act' and len(policy.given) == 1
+    if not reads:
+        assert policy.given[0] is None
+    else:
+        given = policy.given[0].numpy()
+        hidden = [CH[name] for name in UNOBSERVED_CHANNELS]
+        assert np.all(given[..., hidden] == 0.0)
+        assert np.allclose(np.delete(given, hidden, -1), np.delete(channels, hidden, -1).astype(np.float32))
 
 
 @pytest.mark.parametrize('progress', [None, 'world'])  # one compiled call; step by step behind a progress bar

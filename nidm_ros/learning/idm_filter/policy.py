@@ -160,6 +160,7 @@ class IDMFilter(DriverPolicy):
     """The Bayes limit: posterior samples of each driver's parameters, driven by the world's own drivers."""
 
     model_name = 'idm_filter'
+    reads_channels = True
 
     def __init__(self, config: IDMFilterConfig = IDMFilterConfig(), scaler: Scaler | None = None):
         """
