@@ -88,6 +88,9 @@ class EvaluationConfig(Validated):
     prior_temperature: float = 0.0
     """τ for the latent models (NIDM, CVAE): their prior's test-time spread factor; 0 keeps each
     checkpoint's own (for a validation sweep: never choose it on the evaluation seeds)."""
+    history_likelihood_noise: float = -1.0
+    """σ_h for NIDM: its prior reweighted by the history's accelerations at test time (NIDMConfig); 0 turns
+    it off, −1 keeps each checkpoint's own (for a validation sweep: never choose it on the evaluation seeds)."""
     resamples: int = 2000
     """Bootstrap resamples of the drivers."""
     workers: int = 2
@@ -110,6 +113,9 @@ class EvaluationConfig(Validated):
         if self.prior_temperature < 0.0:
             raise ConfigError(f"prior_temperature must be > 0 (or 0: each checkpoint's own), "
                               f'got {self.prior_temperature}')
+        if not (self.history_likelihood_noise >= 0.0 or self.history_likelihood_noise == -1.0):
+            raise ConfigError(f"history_likelihood_noise must be >= 0 (or -1: each checkpoint's own), "
+                              f'got {self.history_likelihood_noise}')
         if self.service_merger not in MERGER_DRIVERS:
             raise ConfigError(f"service_merger must be one of {', '.join(MERGER_DRIVERS)}, got {self.service_merger!r}")
         if self.trajectories < 2 or self.samples < 2 or self.horizon_steps < 100 or self.workers < 1:
@@ -159,13 +165,17 @@ def load_model(config: EvaluationConfig, name: str):
     """Return the (policy, checkpoint info) of <checkpoints>/<name>.pt, loaded once per process."""
     from nidm_ros.learning.checkpoint import CheckpointError, load_checkpoint
     path = Path(config.checkpoints) / f'{name}.pt'
-    key = f'{path} {config.prior_temperature}'
+    key = f'{path} {config.prior_temperature} {config.history_likelihood_noise}'
     if key not in _MODELS:
         if not path.is_file():
             raise CheckpointError(f'no checkpoint {path}; train it with `nidm train --model {name}`')
         policy, info = load_checkpoint(path)
         if config.prior_temperature and hasattr(policy.config, 'prior_temperature'):
             policy.config = dataclasses.replace(cast(Any, policy.config), prior_temperature=config.prior_temperature)
+            info = dataclasses.replace(info, model_config=policy.config)
+        if config.history_likelihood_noise >= 0.0 and hasattr(policy.config, 'history_likelihood_noise'):
+            policy.config = dataclasses.replace(cast(Any, policy.config),
+                                                history_likelihood_noise=config.history_likelihood_noise)
             info = dataclasses.replace(info, model_config=policy.config)
         _MODELS[key] = policy, info
     return _MODELS[key]

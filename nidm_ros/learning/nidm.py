@@ -116,8 +116,17 @@ class NIDMConfig:
     beside Z, in training and at test time alike [logit units]. It spreads the θ samples without the
     latent (issue 13's θ_IDM noise; 0: none, the paper's model)."""
 
+    history_likelihood_noise: float = 0.0
+    """σ_h, > 0: at test time each rollout's Z is drawn from the prior reweighted by the history
+    (`history_candidates`·K prior draws per driver, weighted by a Gaussian likelihood of width σ_h of the
+    accelerations the history observed about the demand of each draw's own IDM layer towards the leader,
+    resampled to K); 0: from the prior, the paper's model [m/s²]. Training draws from the prior as it is."""
+    history_candidates: int = 8
+    """Prior draws per rollout that the history reweights (`history_likelihood_noise` > 0)."""
+
     FINE_TUNABLE: ClassVar[tuple[str, ...]] = ('kl_weight', 'prior_rollout_fraction', 'prior_temperature',
-                                               'merger_logit_noise', 'theta_noise', 'accel_clip')
+                                               'merger_logit_noise', 'theta_noise', 'accel_clip',
+                                               'history_likelihood_noise', 'history_candidates')
     """Fields a fine-tune (`nidm train --init --set`) may change: none of them changes a weight's shape or meaning
     (accel_clip bounds the IDM layer's output, not a weight)."""
 
@@ -136,6 +145,11 @@ class NIDMConfig:
             raise ConfigError(f'nidm: accel_clip must be > 0, got {self.accel_clip}')
         if not 0.0 <= self.prior_rollout_fraction <= 1.0:
             raise ConfigError(f'nidm: prior_rollout_fraction must be in [0, 1], got {self.prior_rollout_fraction}')
+        if not (self.history_likelihood_noise >= 0.0 and math.isfinite(self.history_likelihood_noise)):
+            raise ConfigError('nidm: history_likelihood_noise must be finite and ≥ 0, '
+                              f'got {self.history_likelihood_noise}')
+        if not 1 <= self.history_candidates <= 1000:
+            raise ConfigError(f'nidm: history_candidates must be 1 to 1000, got {self.history_candidates}')
 
 
 # ----------------------------------------------------------------------------------------------
@@ -407,6 +421,40 @@ class NIDM(LatentRolloutPolicy):
         self.attention = StepNetwork(config.latent_dim, config.history_hidden, config.projection_hidden,
                                      config.attention_hidden, 2, config.leaky_slope)
 
+    @property
+    def reads_channels(self) -> bool:  # type: ignore[override]
+        """Return whether `begin` reads the raw history channels: where the history reweights the prior."""
+        return self.config.history_likelihood_noise > 0.0
+
+    def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None,
+              generator: torch.Generator | None = None, channels: torch.Tensor | None = None) -> NIDMState:
+        if future is None and channels is not None and self.config.history_likelihood_noise > 0.0:
+            return self._begin_reweighted(history, samples, generator, channels)
+        return super().begin(history, samples, future, generator, channels)
+
+    def _begin_reweighted(self, history: torch.Tensor, samples: int, generator: torch.Generator | None,
+                          channels: torch.Tensor) -> NIDMState:
+        """
+        Begin from the prior reweighted by the history: importance resampling, NIDM's own IDM layer the likelihood.
+
+        M = history_candidates·K latents per driver are drawn from the prior (with its test-time temperature);
+        each is weighted by the likelihood of the accelerations the history observed given its θ_IDM
+        (`history_log_likelihood`), and K of them are drawn by systematic resampling. The rollouts then start
+        from those K as from prior draws (θ noise and the merger's offset, where set, are drawn after).
+        """
+        c = self.config
+        h_x, prior, _ = self.encoder(history)
+        if c.prior_temperature != 1.0:
+            prior = Gaussian(prior.mean, prior.log_std + math.log(c.prior_temperature))
+        drivers, candidates = len(h_x), c.history_candidates * samples
+        latent = prior.sample(candidates, generator)  # (B·M, D), sample-major
+        theta = self.idm(latent).view(drivers, candidates, -1)  # (B, M, 5)
+        log_weight = history_log_likelihood(theta, channels, c.history_likelihood_noise, c.accel_clip,
+                                            c.mask_merger_behind)  # (B, M)
+        chosen = systematic_resampling(log_weight, samples, generator)  # (B, K) candidate indices
+        rows = (torch.arange(drivers)[:, None] * candidates + chosen).reshape(-1)  # (B·K,) sample-major
+        return self.start(repeat_rows(h_x, samples), latent[rows], generator)
+
     def start(self, h_x: torch.Tensor, latent: torch.Tensor, generator: torch.Generator | None = None) -> NIDMState:
         noise = self.config.merger_logit_noise
         offset = noise * torch.randn(len(latent), generator=generator, dtype=latent.dtype) if noise > 0.0 \
@@ -456,3 +504,49 @@ class NIDM(LatentRolloutPolicy):
                           accel_clip=float(self.config.accel_clip), mask_behind=bool(self.config.mask_merger_behind),
                           merger_offset=np.ascontiguousarray(state.merger_offset.detach().double().numpy()))
         return CompiledStep(self.attention.export(state.attention_context), head)
+
+
+def history_log_likelihood(theta: torch.Tensor, channels: torch.Tensor, noise: float, accel_clip: float,
+                           mask_merger_behind: bool = True) -> torch.Tensor:
+    """
+    Return the log likelihood of each driver's observed history under each θ_IDM, up to a constant.
+
+    At every step of the history with a leader and no merger to follow, the acceleration the next row
+    reports (its `ego_prev_accel`) is Gaussian about the IDM layer's demand towards the leader (the same
+    `idm_acceleration` and clip as `NIDM.act`, whose attention is exactly the leader's there) with standard
+    deviation `noise` [m/s²]; the other steps, and the repeated oldest row of a short history, say nothing.
+
+    :param theta: (B, M, 5) θ_IDM per driver and candidate, IDM_PARAMETERS order.
+    :param channels: (B, H, C) raw observable channels of the histories, oldest row first.
+    :return: (B, M) Σ_t −(a_t − â_t)² / (2σ²).
+    """
+    now, after = channels[:, :-1], channels[:, 1:]  # (B, H−1, C): a step and the row after it
+    names = ('ego_position', 'ego_speed', 'ego_length', 'leader_exists', 'leader_position', 'leader_speed',
+             'leader_length', 'merger_exists', 'merger_position')
+    column = {name: now[..., CH[name]] for name in names}  # (B, H−1) each
+    followable = column['merger_exists'] > 0.5
+    if mask_merger_behind:
+        followable = followable & (column['merger_position'] > column['ego_position'])
+    observed = ~(now == after).all(-1) & (column['leader_exists'] > 0.5) & ~followable  # (B, H−1)
+    gap = torch.where(observed, column['leader_position'] - column['ego_position']
+                      - 0.5 * (column['ego_length'] + column['leader_length']), 1.0e3)
+    approach = torch.where(observed, column['ego_speed'] - column['leader_speed'], 0.0)
+    v_des, t_des, d_min, a_max, b_max = (p[..., None] for p in theta.unbind(-1))  # (B, M, 1) each
+    demand = idm_acceleration(column['ego_speed'][:, None], gap[:, None], approach[:, None], v_des, t_des, d_min,
+                              a_max, b_max, accel_clip)  # (B, M, H−1)
+    error = (demand - after[..., CH['ego_prev_accel']][:, None]) / noise
+    return -0.5 * torch.where(observed[:, None], error * error, 0.0).sum(-1)
+
+
+def systematic_resampling(log_weight: torch.Tensor, samples: int, generator: torch.Generator | None) -> torch.Tensor:
+    """
+    Draw K indices per row of (B, M) log weights by systematic resampling (one uniform per row from `generator`).
+
+    :return: (B, K) indices into M, in increasing order; a candidate of weight w is drawn ⌊K·w⌋ or ⌈K·w⌉ times.
+    """
+    weight = torch.softmax(log_weight.double(), -1)  # (B, M)
+    cumulative = torch.cumsum(weight, -1)
+    cumulative[:, -1] = 1.0  # rounding must not leave the last uniform above the total
+    start = torch.rand((len(weight), 1), generator=generator, dtype=torch.float64)  # (B, 1)
+    positions = (start + torch.arange(samples, dtype=torch.float64)) / samples  # (B, K) in [0, 1)
+    return torch.searchsorted(cumulative, positions).clamp_(max=weight.shape[1] - 1)

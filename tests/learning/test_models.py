@@ -279,3 +279,87 @@ def test_an_lstm_checkpoint_written_before_the_memory_option_loads_as_the_window
     assert load_checkpoint(path)[1].model_config.memory == 'window'
     with pytest.raises(ConfigError, match='memory'):
         dataclasses.replace(policy.config, memory='stateful')
+
+
+FOLLOWER = {'desired_speed': 22.0, 'time_headway': 1.2, 'min_gap': 2.5, 'max_accel': 3.0, 'max_decel': 2.5}
+"""A follower inside the prior's ranges, away from their middle (IDM_PARAMETERS order as listed)."""
+
+
+def follower_history(rows: int = 30) -> torch.Tensor:
+    """(1, rows, C) observable channels of FOLLOWER behind a leader that brakes, accelerates and cruises."""
+    import numpy as np
+
+    from nidm_ros.data.features import state_channels
+    from nidm_ros.learning.scene import observable
+    from nidm_ros.sim import SimConfig
+    from nidm_ros.sim.world import Command, find_neighbours, step
+    from tests.sim.helpers import make_world
+
+    config = SimConfig()
+    params = {name: [20.0 if name == 'desired_speed' else value, value] for name, value in FOLLOWER.items()}
+    state, drivers = make_world([60.0, 30.0], [18.0, 18.0], config=config, **params)
+    previous, out = np.zeros((1, 2)), []
+    for t in range(rows):
+        out.append(state_channels(state, drivers, find_neighbours(state, drivers, config), previous)[0, 1])
+        leader = 0.0 if t < 5 else -3.0 if t < 15 else 2.0 if t < 25 else 0.0
+        state, record = step(state, drivers, config, Command(np.array([[leader, 0.0]]), np.array([[True, False]])))
+        previous = record.accel
+    return observable(torch.as_tensor(np.asarray(out)[None]))
+
+
+def test_the_history_likelihood_is_highest_at_the_followers_own_parameters():
+    from nidm_ros.learning.nidm import history_log_likelihood
+    channels = follower_history()
+    truth = torch.tensor([list(FOLLOWER.values())], dtype=torch.float64)  # (1, 5)
+    shifts = torch.tensor([[0, 0, 0, 0, 0], [3, 0, 0, 0, 0], [0, 0.4, 0, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, 0],
+                           [0, 0, 0, 0, 1], [-3, -0.3, 0, -1, -1]], dtype=torch.float64)
+    log_likelihood = history_log_likelihood((truth + shifts)[None], channels, noise=0.1, accel_clip=9.0)  # (1, 7)
+    assert log_likelihood[0, 0] > -1e-6  # the world's own IDM: every observed acceleration reproduced
+    assert (log_likelihood[0, 1:] < -1.0).all()  # every other driver is far less likely
+    # a history of one row repeated (a vehicle just seen) observes nothing
+    blank = channels[:, :1].expand(-1, 30, -1)
+    nothing = history_log_likelihood((truth + shifts)[None], blank, 0.1, 9.0)
+    assert torch.equal(nothing, torch.zeros(1, 7, dtype=torch.float64))
+
+
+def test_systematic_resampling_draws_each_candidate_as_often_as_its_weight_says():
+    from nidm_ros.learning.nidm import systematic_resampling
+    weight = torch.tensor([[0.5, 0.25, 0.125, 0.125, 0.0], [0.0, 0.0, 1.0, 0.0, 0.0]], dtype=torch.float64)
+    for seed in range(5):
+        chosen = systematic_resampling(weight.log(), 8, torch.Generator().manual_seed(seed))  # (2, 8)
+        counts = torch.stack([torch.bincount(row, minlength=5) for row in chosen])
+        assert counts.tolist() == [[4, 2, 1, 1, 0], [0, 0, 8, 0, 0]]  # K·w exactly where K·w is whole
+    uneven = systematic_resampling(torch.tensor([[0.0, 0.0, 0.0]]), 4, torch.Generator().manual_seed(0))
+    assert sorted(torch.bincount(uneven[0], minlength=3).tolist()) == [1, 1, 2]  # ⌊K·w⌋ or ⌈K·w⌉
+
+
+def test_the_history_pulls_nidms_theta_samples_towards_the_followers_own():
+    import numpy as np
+
+    from nidm_ros.data.features import scene_features
+    from nidm_ros.learning.checkpoint import load_checkpoint
+    policy, info = load_checkpoint('models/nidm.pt')
+    channels = follower_history().float()
+    fill, mean, std = (torch.tensor(v, dtype=torch.float32) for v in (info.scaler.fill, info.scaler.feature_mean,
+                                                                      info.scaler.feature_std))
+    history = (scene_features(channels, fill, info.sim_config.road.ramp_end, xp=torch) - mean) / std
+    truth = np.array(list(FOLLOWER.values()))
+    errors = {}
+    for noise in (0.0, 0.1):
+        policy.config = dataclasses.replace(policy.config, history_likelihood_noise=noise)
+        assert policy.reads_channels == (noise > 0)
+        with torch.no_grad():
+            draws = [policy.idm_parameters(policy.begin(history, 200, generator=torch.Generator().manual_seed(1),
+                                                        channels=channels)).numpy() for _ in range(2)]
+        assert np.array_equal(draws[0], draws[1])  # the generator decides every draw
+        scale = np.array([abs(high - low) for low, high in policy.config.parameter_bounds])
+        errors[noise] = np.sqrt(np.mean(((draws[0] - truth) / scale) ** 2))  # RMS over samples and parameters
+    assert errors[0.1] < 0.8 * errors[0.0]
+
+
+def test_the_history_likelihood_settings_are_checked():
+    from nidm_ros.learning.nidm import NIDMConfig
+    for bad in ({'history_likelihood_noise': -0.1}, {'history_likelihood_noise': float('inf')},
+                {'history_candidates': 0}):
+        with pytest.raises(ConfigError):
+            NIDMConfig(**bad)
