@@ -21,6 +21,7 @@ Who is predicted how:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -102,6 +103,10 @@ class PredictorConfig(Validated):
     model_parameters_in_world: bool = True
     """An on-ramp car's MOBIL judges how a model-driven follower would brake for it with that sample's
     θ_IDM from the model (NIDM), instead of mid-range parameters; models without θ_IDM always use mid-range."""
+    history_likelihood_noise: float = -1.0
+    """σ_h of NIDM's prior reweighted by each vehicle's history at test time (NIDMConfig.history_likelihood_noise)
+    [m/s²]: −1 keeps the checkpoint's own (0 for the shipped NIDM), 0 draws from the prior, 0.01 to 100 reweights
+    (for traffic unlike the training world's; models/README.md); other models ignore it."""
     fused: bool = True
     """Run the joint rollout as one compiled loop where the model exports its step (NIDM, CVAE, MLP,
     Latent-MLP; nidm_ros.prediction.kernel) and that is the faster path (a baseline above
@@ -125,6 +130,10 @@ class PredictorConfig(Validated):
             raise ConfigError('predictor: model or checkpoint must name a model')
         if self.merger_driver not in MERGER_DRIVERS:
             raise ConfigError(f"predictor: merger_driver must be one of {', '.join(MERGER_DRIVERS)}")
+        noise = self.history_likelihood_noise
+        if not (noise in (-1.0, 0.0) or 0.01 <= noise <= 100.0):
+            raise ConfigError("predictor: history_likelihood_noise must be -1 (the checkpoint's own), 0 or 0.01 "
+                              f'to 100, got {noise}')
         if not 2 <= self.merger_particles <= MAX_MERGER_PARTICLES:
             raise ConfigError(f'predictor: merger_particles must be 2 to {MAX_MERGER_PARTICLES}, '
                               f'got {self.merger_particles}')
@@ -215,6 +224,9 @@ class ScenePredictor:
         """Load a checkpoint (see nidm_ros.learning.checkpoint) and wrap it."""
         from nidm_ros.learning.checkpoint import load_checkpoint
         policy, info = load_checkpoint(path)
+        if config.history_likelihood_noise >= 0.0 and hasattr(policy.config, 'history_likelihood_noise'):
+            policy.config = dataclasses.replace(cast(Any, policy.config),
+                                                history_likelihood_noise=config.history_likelihood_noise)
         dataset_config = (info.dataset or {}).get('config') or {}
         metrics = info.metrics or {}
         version = f'{info.version} {Path(path).name}' + (f" epoch {metrics['best_epoch']}"

@@ -79,7 +79,8 @@ def test_predictor_parameters_cover_its_config():
     node = FakeNode({'samples': 7})
     assert declare_config(node, PredictorConfig) == PredictorConfig(samples=7)
     assert set(node.declared) == {'model', 'checkpoint', 'samples', 'horizon_steps', 'max_vehicles', 'seed',
-                                  'merger_driver', 'merger_particles', 'model_parameters_in_world', 'fused'}
+                                  'merger_driver', 'merger_particles', 'model_parameters_in_world',
+                                  'history_likelihood_noise', 'fused'}
     assert '1 to 1000' in node.declared['samples'][1].description  # the limits are in the description
 
 
@@ -91,6 +92,8 @@ def test_predictor_parameters_cover_its_config():
     ({'seed': -1}, 'seed must be >= 0'),
     ({'model': ''}, 'model or checkpoint'),
     ({'merger_particles': 1}, 'merger_particles must be 2 to 4096'),
+    ({'history_likelihood_noise': -0.5}, 'history_likelihood_noise must be -1'),
+    ({'history_likelihood_noise': 0.001}, 'history_likelihood_noise must be -1'),
 ])
 def test_predictor_config_limits_keep_one_prediction_in_memory(overrides, words):
     with pytest.raises(ConfigError, match=words):

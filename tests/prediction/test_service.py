@@ -229,6 +229,24 @@ def test_the_bayesian_filter_predicts_through_the_predictor():
     assert not warm[0].any() and np.mean(np.concatenate(warm[1:])) > 0.75
 
 
+def test_the_history_likelihood_setting_reweights_nidms_samples_in_the_predictor():
+    scenes = simulated_scenes(6, 45)
+    spread, theta = {}, {}
+    for noise in (-1.0, 0.3):
+        config = PredictorConfig(samples=40, horizon_steps=30, history_likelihood_noise=noise)
+        core = ScenePredictor.from_checkpoint('models/nidm.pt', config)
+        assert core.policy.config.history_likelihood_noise == max(noise, 0.0)  # -1: the shipped model's own, 0
+        for s in scenes:
+            core.update(s)
+        model = [f for f in core.predict().vehicles if f.method == METHOD_MODEL]
+        assert model and all(np.isfinite(f.position).all() and (f.speed >= 0).all() for f in model)
+        spread[noise] = np.mean([f.position[:, -1].std() for f in model])
+        theta[noise] = np.concatenate([f.idm_parameters for f in model])
+    assert spread[0.3] < spread[-1.0]  # the history narrows what the prior left open
+    ranges = np.array(ScenePredictor.from_checkpoint('models/nidm.pt').policy.config.parameter_bounds)
+    assert np.all((theta[0.3] >= ranges.min(axis=1)) & (theta[0.3] <= ranges.max(axis=1)))
+
+
 def test_an_on_ramp_car_is_driven_by_its_posterior_given_its_accelerations_on_the_ramp(scaler):
     # 'posterior' draws the ramp car's driver per sample from the Bayesian filter's posterior
     # given its 3 s on the ramp; 'prior' from the world's prior: its future narrows, and towards the truth
