@@ -22,7 +22,7 @@ import os
 from pathlib import Path
 import platform
 import time
-from typing import Any, Callable, cast
+from typing import Any, Callable
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from nidm_ros.evaluation.closed_loop import ProtocolConfig, run_closed_loop, sel
 from nidm_ros.evaluation.intervals import BootstrapConfig
 from nidm_ros.evaluation.scenarios import scenario_config, SCENARIOS
 from nidm_ros.evaluation.service_protocol import run_service_protocol, ServiceProtocolConfig
+from nidm_ros.learning.policy import with_settings
 from nidm_ros.prediction.service import MERGER_DRIVERS, PredictorConfig
 from nidm_ros.sim.config import SimConfig
 from nidm_ros.worlds import check_world
@@ -170,12 +171,11 @@ def load_model(config: EvaluationConfig, name: str):
         if not path.is_file():
             raise CheckpointError(f'no checkpoint {path}; train it with `nidm train --model {name}`')
         policy, info = load_checkpoint(path)
-        if config.prior_temperature and hasattr(policy.config, 'prior_temperature'):
-            policy.config = dataclasses.replace(cast(Any, policy.config), prior_temperature=config.prior_temperature)
-            info = dataclasses.replace(info, model_config=policy.config)
-        if config.history_likelihood_noise >= 0.0 and hasattr(policy.config, 'history_likelihood_noise'):
-            policy.config = dataclasses.replace(cast(Any, policy.config),
-                                                history_likelihood_noise=config.history_likelihood_noise)
+        changed = [with_settings(policy, **settings) for settings in (
+            {'prior_temperature': config.prior_temperature} if config.prior_temperature else {},
+            {'history_likelihood_noise': config.history_likelihood_noise}
+            if config.history_likelihood_noise >= 0.0 else {})]
+        if any(changed):
             info = dataclasses.replace(info, model_config=policy.config)
         _MODELS[key] = policy, info
     return _MODELS[key]

@@ -314,11 +314,13 @@ class LatentRolloutPolicy(DriverPolicy):
     def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None,
               generator: torch.Generator | None = None, channels: torch.Tensor | None = None) -> Any:
         h_x, prior, posterior = self.encoder(history, future)
-        belief = prior if posterior is None else posterior
-        temperature = float(getattr(self.config, 'prior_temperature', 1.0))
-        if posterior is None and temperature != 1.0:
-            belief = Gaussian(prior.mean, prior.log_std + math.log(temperature))
+        belief = self.test_time_prior(prior) if posterior is None else posterior
         return self.start(repeat_rows(h_x, samples), belief.sample(samples, generator), generator)
+
+    def test_time_prior(self, prior: Gaussian) -> Gaussian:
+        """Return the prior as test time draws from it: its standard deviations times `prior_temperature` τ."""
+        temperature = float(getattr(self.config, 'prior_temperature', 1.0))
+        return prior if temperature == 1.0 else Gaussian(prior.mean, prior.log_std + math.log(temperature))
 
     def loss(self, batch: Batch, context: LossContext) -> dict[str, torch.Tensor]:
         """
@@ -444,8 +446,7 @@ class NIDM(LatentRolloutPolicy):
         """
         c = self.config
         h_x, prior, _ = self.encoder(history)
-        if c.prior_temperature != 1.0:
-            prior = Gaussian(prior.mean, prior.log_std + math.log(c.prior_temperature))
+        prior = self.test_time_prior(prior)
         drivers, candidates = len(h_x), c.history_candidates * samples
         latent = prior.sample(candidates, generator)  # (B·M, D), sample-major
         theta = self.idm(latent).view(drivers, candidates, -1)  # (B, M, 5)

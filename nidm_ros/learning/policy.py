@@ -17,6 +17,7 @@ N = B·K rows, row b·K + k being sample k of driver b.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -106,6 +107,19 @@ def layer_arrays(*layers: nn.Linear) -> list[NDArray[np.float32]]:
         if layer.bias is not None:
             arrays.append(np.ascontiguousarray(layer.bias.detach().float().numpy()))
     return arrays
+
+
+def with_settings(policy: 'DriverPolicy', **settings: Any) -> bool:
+    """
+    Replace fields of a policy's frozen config (test-time settings such as `prior_temperature`), where it has them.
+
+    :return: whether the policy's config has every named field (and so was changed); otherwise it is untouched.
+    """
+    config = getattr(policy, 'config', None)
+    if not settings or config is None or not all(hasattr(config, name) for name in settings):
+        return False
+    policy.config = dataclasses.replace(config, **settings)
+    return True
 
 
 def empty_head(kind: int, **fields: Any) -> ActionHead:

@@ -21,7 +21,6 @@ Who is predicted how:
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -35,7 +34,7 @@ import torch
 from nidm_ros.configuration import ConfigError, Validated
 from nidm_ros.data.dataset import Scaler
 from nidm_ros.data.features import N_FEATURES, state_channels, TRACK_CHANNELS
-from nidm_ros.learning.policy import DriverPolicy
+from nidm_ros.learning.policy import DriverPolicy, with_settings
 from nidm_ros.prediction.joint import feature_scale, joint_rollout, no_scripts, Scripts, warm_up
 from nidm_ros.prediction.kernel import MOBIL_DECIDES, standardized_features
 from nidm_ros.prediction.scene import (
@@ -224,9 +223,8 @@ class ScenePredictor:
         """Load a checkpoint (see nidm_ros.learning.checkpoint) and wrap it."""
         from nidm_ros.learning.checkpoint import load_checkpoint
         policy, info = load_checkpoint(path)
-        if config.history_likelihood_noise >= 0.0 and hasattr(policy.config, 'history_likelihood_noise'):
-            policy.config = dataclasses.replace(cast(Any, policy.config),
-                                                history_likelihood_noise=config.history_likelihood_noise)
+        if config.history_likelihood_noise >= 0.0:
+            with_settings(policy, history_likelihood_noise=config.history_likelihood_noise)
         dataset_config = (info.dataset or {}).get('config') or {}
         metrics = info.metrics or {}
         version = f'{info.version} {Path(path).name}' + (f" epoch {metrics['best_epoch']}"

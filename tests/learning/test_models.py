@@ -363,3 +363,14 @@ def test_the_history_likelihood_settings_are_checked():
                 {'history_candidates': 0}):
         with pytest.raises(ConfigError):
             NIDMConfig(**bad)
+
+
+def test_test_time_settings_change_only_a_config_that_has_them():
+    from nidm_ros.learning.checkpoint import load_checkpoint
+    from nidm_ros.learning.policy import with_settings
+    cvae, _ = load_checkpoint('models/cvae.pt')
+    before = cvae.config
+    assert not with_settings(cvae, history_likelihood_noise=0.3)  # the CVAE has no history likelihood
+    assert cvae.config is before
+    assert with_settings(cvae, prior_temperature=1.2) and cvae.config.prior_temperature == 1.2
+    assert dataclasses.replace(cvae.config, prior_temperature=before.prior_temperature) == before
