@@ -36,6 +36,8 @@ class Batch(NamedTuple):
     """(B, F) true ego speeds v^{t+1}..v^{t+F} [m/s]."""
     history_accel: torch.Tensor
     """(B, H) true ego accelerations at the history rows a^{t−H+1}..a^t [m/s²] (Latent-MLP's targets)."""
+    history_channels: torch.Tensor
+    """(B, H, C) raw observable channels of the history rows t−H+1..t (what a policy that reads them sees)."""
     leader_rows: torch.Tensor | None = None
     """(M,) the rows whose leader is one predicted driver throughout the window (`WindowData.batch`
     with leaders=True), or None."""
@@ -154,6 +156,7 @@ class WindowData:
             displacement=positions - self.positions[track, start][:, None],
             speed=self.speeds[track2, future_rows + 1],
             history_accel=self.accels[track2, history_rows],
+            history_channels=self.tracks[track2, history_rows],
         )
 
     def speed_change_std(self) -> torch.Tensor:

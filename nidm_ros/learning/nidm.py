@@ -117,16 +117,22 @@ class NIDMConfig:
     latent (issue 13's θ_IDM noise; 0: none, the paper's model)."""
 
     history_likelihood_noise: float = 0.0
-    """σ_h, > 0: at test time each rollout's Z is drawn from the prior reweighted by the history
+    """σ_h, > 0: each rollout's Z is drawn from the prior reweighted by the history
     (`history_candidates`·K prior draws per driver, weighted by a Gaussian likelihood of width σ_h of the
     accelerations the history observed about the demand of each draw's own IDM layer towards the leader,
-    resampled to K); 0: from the prior, the paper's model [m/s²]. Training draws from the prior as it is."""
+    resampled to K), at test time and in training's score alike; 0: from the prior, the paper's model [m/s²]."""
     history_candidates: int = 8
     """Prior draws per rollout that the history reweights (`history_likelihood_noise` > 0)."""
+    history_kernel_width: float = 0.0
+    """h ∈ [0, 1): after the history's resampling (`history_likelihood_noise` > 0) each chosen latent moves by the
+    Liu–West (2001) shrinkage kernel, Z ← a·Z + (1 − a)·Z̄ + h·s·ε with a = √(1 − h²), Z̄ and s² the weighted mean and
+    variance of the driver's candidates and ε ~ N(0, 1): it keeps their mean and variance and makes the candidates
+    drawn more than once distinct samples (0: none) [-]."""
 
     FINE_TUNABLE: ClassVar[tuple[str, ...]] = ('kl_weight', 'prior_rollout_fraction', 'prior_temperature',
                                                'merger_logit_noise', 'theta_noise', 'accel_clip',
-                                               'history_likelihood_noise', 'history_candidates')
+                                               'history_likelihood_noise', 'history_candidates',
+                                               'history_kernel_width')
     """Fields a fine-tune (`nidm train --init --set`) may change: none of them changes a weight's shape or meaning
     (accel_clip bounds the IDM layer's output, not a weight)."""
 
@@ -148,6 +154,8 @@ class NIDMConfig:
         if not (self.history_likelihood_noise >= 0.0 and math.isfinite(self.history_likelihood_noise)):
             raise ConfigError('nidm: history_likelihood_noise must be finite and ≥ 0, '
                               f'got {self.history_likelihood_noise}')
+        if not 0.0 <= self.history_kernel_width < 1.0:
+            raise ConfigError(f'nidm: history_kernel_width must be in [0, 1), got {self.history_kernel_width}')
         if not 1 <= self.history_candidates <= 1000:
             raise ConfigError(f'nidm: history_candidates must be 1 to 1000, got {self.history_candidates}')
 
@@ -314,8 +322,22 @@ class LatentRolloutPolicy(DriverPolicy):
     def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None,
               generator: torch.Generator | None = None, channels: torch.Tensor | None = None) -> Any:
         h_x, prior, posterior = self.encoder(history, future)
-        belief = self.test_time_prior(prior) if posterior is None else posterior
-        return self.start(repeat_rows(h_x, samples), belief.sample(samples, generator), generator)
+        latent = posterior.sample(samples, generator) if posterior is not None else \
+            self.prior_latents(h_x, self.test_time_prior(prior), samples, generator, channels)
+        return self.start(repeat_rows(h_x, samples), latent, generator)
+
+    def prior_latents(self, h_x: torch.Tensor, prior: Gaussian, samples: int, generator: torch.Generator | None,
+                      channels: torch.Tensor | None) -> torch.Tensor:
+        """
+        Draw the K latents of each driver's prior rollouts, the same way in training's score and at test time.
+
+        :param h_x: (B, history_hidden) the history's state.
+        :param prior: P(Z | h_x), with its test-time temperature where test time draws.
+        :param channels: (B, H, C) the history as raw observable channels, or None (the models that read them
+            use them here).
+        :return: (B·K, latent_dim) reparameterised draws, sample-major.
+        """
+        return prior.sample(samples, generator)
 
     def test_time_prior(self, prior: Gaussian) -> Gaussian:
         """Return the prior as test time draws from it: its standard deviations times `prior_temperature` τ."""
@@ -345,7 +367,8 @@ class LatentRolloutPolicy(DriverPolicy):
             total = total + terms['accel'] + terms['displacement']
         if config.samples_rolled_out:
             samples = config.prior_samples
-            state = self.start(repeat_rows(h_x, samples), prior.sample(samples))  # B·K rows, sample-major
+            latent = self.prior_latents(h_x, prior, samples, None, batch.history_channels)  # (B·K, D)
+            state = self.start(repeat_rows(h_x, samples), latent)  # B·K rows, sample-major
             channels = repeat_rows(batch.channels, samples)  # (B·K, F, C)
             if config.leader_rollout and batch.leader is not None and batch.leader_rows is not None \
                     and len(batch.leader_rows):
@@ -428,33 +451,40 @@ class NIDM(LatentRolloutPolicy):
         """Return whether `begin` reads the raw history channels: where the history reweights the prior."""
         return self.config.history_likelihood_noise > 0.0
 
-    def begin(self, history: torch.Tensor, samples: int, future: torch.Tensor | None = None,
-              generator: torch.Generator | None = None, channels: torch.Tensor | None = None) -> NIDMState:
-        if future is None and channels is not None and self.config.history_likelihood_noise > 0.0:
-            return self._begin_reweighted(history, samples, generator, channels)
-        return super().begin(history, samples, future, generator, channels)
-
-    def _begin_reweighted(self, history: torch.Tensor, samples: int, generator: torch.Generator | None,
-                          channels: torch.Tensor) -> NIDMState:
+    def prior_latents(self, h_x: torch.Tensor, prior: Gaussian, samples: int, generator: torch.Generator | None,
+                      channels: torch.Tensor | None) -> torch.Tensor:
         """
-        Begin from the prior reweighted by the history: importance resampling, NIDM's own IDM layer the likelihood.
+        Draw each driver's K latents from the prior, reweighted by the history where σ_h > 0: importance resampling.
 
-        M = history_candidates·K latents per driver are drawn from the prior (with its test-time temperature);
-        each is weighted by the likelihood of the accelerations the history observed given its θ_IDM
-        (`history_log_likelihood`), and K of them are drawn by systematic resampling. The rollouts then start
-        from those K as from prior draws (θ noise and the merger's offset, where set, are drawn after).
+        With `history_likelihood_noise` σ_h > 0 and the history's channels, M = history_candidates·K latents per
+        driver are drawn from the prior; each is weighted by the likelihood of the accelerations the history
+        observed given its θ_IDM (`history_log_likelihood`, NIDM's own IDM layer), and K of them are drawn by
+        systematic resampling, then moved by the shrinkage kernel where `history_kernel_width` > 0. Training's score
+        and test time draw alike (the weights carry no gradient; the chosen draws keep theirs to the prior). θ noise
+        and the merger's offset, where set, are drawn after.
         """
         c = self.config
-        h_x, prior, _ = self.encoder(history)
-        prior = self.test_time_prior(prior)
+        if c.history_likelihood_noise <= 0.0 or channels is None:
+            return prior.sample(samples, generator)
         drivers, candidates = len(h_x), c.history_candidates * samples
         latent = prior.sample(candidates, generator)  # (B·M, D), sample-major
-        theta = self.idm(latent).view(drivers, candidates, -1)  # (B, M, 5)
-        log_weight = history_log_likelihood(theta, channels, c.history_likelihood_noise, c.accel_clip,
-                                            c.mask_merger_behind)  # (B, M)
-        chosen = systematic_resampling(log_weight, samples, generator)  # (B, K) candidate indices
+        with torch.no_grad():
+            theta = self.idm(latent).view(drivers, candidates, -1)  # (B, M, 5)
+            log_weight = history_log_likelihood(theta, channels.to(theta.dtype), c.history_likelihood_noise,
+                                                c.accel_clip, c.mask_merger_behind)  # (B, M)
+            chosen = systematic_resampling(log_weight, samples, generator)  # (B, K) candidate indices
         rows = (torch.arange(drivers)[:, None] * candidates + chosen).reshape(-1)  # (B·K,) sample-major
-        return self.start(repeat_rows(h_x, samples), latent[rows], generator)
+        width = c.history_kernel_width
+        if width == 0.0:
+            return latent[rows]
+        weight = torch.softmax(log_weight, -1).to(latent.dtype)[..., None]  # (B, M, 1)
+        grouped = latent.view(drivers, candidates, -1)  # (B, M, D)
+        mean = (weight * grouped).sum(1)  # (B, D)
+        std = ((weight * (grouped - mean[:, None]) ** 2).sum(1)).clamp_min(1e-12).sqrt()
+        shrink = math.sqrt(1.0 - width * width)
+        noise = torch.randn((len(rows), latent.shape[1]), generator=generator, dtype=latent.dtype)  # (B·K, D)
+        return shrink * latent[rows] + repeat_rows((1.0 - shrink) * mean, samples) + width * repeat_rows(std,
+                                                                                                         samples) * noise
 
     def start(self, h_x: torch.Tensor, latent: torch.Tensor, generator: torch.Generator | None = None) -> NIDMState:
         noise = self.config.merger_logit_noise

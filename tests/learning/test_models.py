@@ -357,10 +357,35 @@ def test_the_history_pulls_nidms_theta_samples_towards_the_followers_own():
     assert errors[0.1] < 0.8 * errors[0.0]
 
 
+def test_the_shrinkage_kernel_makes_the_resampled_draws_distinct_and_keeps_the_historys_pull():
+    from nidm_ros.data.features import scene_features
+    from nidm_ros.learning.checkpoint import load_checkpoint
+    policy, info = load_checkpoint('models/nidm.pt')
+    channels = follower_history().float()
+    fill, mean, std = (torch.tensor(v, dtype=torch.float32) for v in (info.scaler.fill, info.scaler.feature_mean,
+                                                                      info.scaler.feature_std))
+    history = (scene_features(channels, fill, info.sim_config.road.ramp_end, xp=torch) - mean) / std
+    truth = torch.tensor(list(FOLLOWER.values()))
+    scale = torch.tensor([abs(high - low) for low, high in policy.config.parameter_bounds])
+    latents, errors = {}, {}
+    for noise, width in ((0.0, 0.0), (0.1, 0.0), (0.1, 0.3)):
+        policy.config = dataclasses.replace(policy.config, history_likelihood_noise=noise, history_kernel_width=width)
+        with torch.no_grad():
+            state = policy.begin(history, 200, generator=torch.Generator().manual_seed(1), channels=channels)
+        latents[noise, width] = state.latent
+        errors[noise, width] = float((((state.parameters - truth) / scale) ** 2).mean().sqrt())
+    assert len(torch.unique(latents[0.1, 0.0], dim=0)) < 100  # resampled: the likely candidates repeat
+    assert len(torch.unique(latents[0.1, 0.3], dim=0)) == 200  # moved by the kernel: every draw its own
+    assert errors[0.1, 0.3] < 0.8 * errors[0.0, 0.0]  # still pulled towards the follower's own θ
+    # the kernel keeps the resampled draws' mean: the two means differ by far less than the draws' spread
+    assert float((latents[0.1, 0.3].mean(0) - latents[0.1, 0.0].mean(0)).abs().max()) < \
+        0.5 * float(latents[0.1, 0.0].std(0).min())
+
+
 def test_the_history_likelihood_settings_are_checked():
     from nidm_ros.learning.nidm import NIDMConfig
     for bad in ({'history_likelihood_noise': -0.1}, {'history_likelihood_noise': float('inf')},
-                {'history_candidates': 0}):
+                {'history_candidates': 0}, {'history_kernel_width': 1.0}, {'history_kernel_width': -0.1}):
         with pytest.raises(ConfigError):
             NIDMConfig(**bad)
 

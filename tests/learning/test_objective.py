@@ -57,6 +57,34 @@ def test_the_score_trains_the_prior_and_only_the_kl_reaches_the_posterior(model_
     assert prior_grad > 0 and posterior_grad == 0
 
 
+def recording(start, into, key):
+    """Wrap a policy's `start` so that the latents it starts from are kept in into[key]."""
+    def wrapped(h_x, latent, generator=None):
+        into[key] = latent
+        return start(h_x, latent, generator)
+    return wrapped
+
+
+def test_with_a_history_likelihood_the_score_rolls_out_the_reweighted_prior_draws_and_still_trains_the_prior(
+        short_dataset, short_data, short_score_context):
+    samples = short_score_context.rollout_loss.prior_samples
+    batch = short_data.batch(short_data.train_index[:16])
+    assert batch.history_channels.shape == (16, short_dataset.history_steps, batch.channels.shape[-1])
+    scored = {}
+    for noise in (0.0, 0.01):  # 0.01 m/s²: a likelihood so sharp that few candidates carry the weight
+        config = dataclasses.replace(tiny_config('nidm', short_dataset), kl_weight=0.0, history_likelihood_noise=noise)
+        torch.manual_seed(0)
+        policy = build_policy('nidm', config, short_dataset.scaler).train()
+        policy.start = recording(policy.start, scored, noise)
+        terms = policy.loss(batch, short_score_context)
+        terms['loss'].backward()
+        assert torch.isfinite(terms['loss'])
+        assert sum(p.grad.abs().sum() for p in policy.encoder.prior.parameters() if p.grad is not None) > 0
+    distinct = {noise: len(torch.unique(latent, dim=0)) for noise, latent in scored.items()}
+    assert distinct[0.0] == 16 * samples  # K independent prior draws per window
+    assert distinct[0.01] < 0.75 * 16 * samples  # resampled: the likely candidates drawn more than once
+
+
 def test_the_theta_spread_bonus_lowers_the_loss_by_its_weight_times_the_spread(
         short_dataset, short_data, short_score_context):
     policy = build_policy('nidm', tiny_config('nidm', short_dataset), short_dataset.scaler).eval()
