@@ -232,19 +232,21 @@ def test_the_bayesian_filter_predicts_through_the_predictor():
 def test_the_history_likelihood_setting_reweights_nidms_samples_in_the_predictor():
     scenes = simulated_scenes(6, 45)
     spread, theta = {}, {}
-    for noise in (-1.0, 0.3):
+    own = ScenePredictor.from_checkpoint('models/nidm.pt').policy.config.history_likelihood_noise
+    assert own > 0.0  # the shipped NIDM reweights its prior by the history (models/README.md)
+    for noise in (0.0, -1.0):
         config = PredictorConfig(samples=40, horizon_steps=30, history_likelihood_noise=noise)
         core = ScenePredictor.from_checkpoint('models/nidm.pt', config)
-        assert core.policy.config.history_likelihood_noise == max(noise, 0.0)  # -1: the shipped model's own, 0
+        assert core.policy.config.history_likelihood_noise == (own if noise < 0 else noise)  # -1: the checkpoint's
         for s in scenes:
             core.update(s)
         model = [f for f in core.predict().vehicles if f.method == METHOD_MODEL]
         assert model and all(np.isfinite(f.position).all() and (f.speed >= 0).all() for f in model)
         spread[noise] = np.mean([f.position[:, -1].std() for f in model])
         theta[noise] = np.concatenate([f.idm_parameters for f in model])
-    assert spread[0.3] < spread[-1.0]  # the history narrows what the prior left open
+    assert spread[-1.0] < spread[0.0]  # the history narrows what the prior left open
     ranges = np.array(ScenePredictor.from_checkpoint('models/nidm.pt').policy.config.parameter_bounds)
-    assert np.all((theta[0.3] >= ranges.min(axis=1)) & (theta[0.3] <= ranges.max(axis=1)))
+    assert np.all((theta[-1.0] >= ranges.min(axis=1)) & (theta[-1.0] <= ranges.max(axis=1)))
 
 
 def test_an_on_ramp_car_is_driven_by_its_posterior_given_its_accelerations_on_the_ramp(scaler):
