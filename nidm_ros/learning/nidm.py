@@ -483,8 +483,8 @@ class NIDM(LatentRolloutPolicy):
         std = ((weight * (grouped - mean[:, None]) ** 2).sum(1)).clamp_min(1e-12).sqrt()
         shrink = math.sqrt(1.0 - width * width)
         noise = torch.randn((len(rows), latent.shape[1]), generator=generator, dtype=latent.dtype)  # (B·K, D)
-        return shrink * latent[rows] + repeat_rows((1.0 - shrink) * mean, samples) + width * repeat_rows(std,
-                                                                                                         samples) * noise
+        centre, spread = repeat_rows((1.0 - shrink) * mean, samples), repeat_rows(width * std, samples)  # (B·K, D)
+        return shrink * latent[rows] + centre + spread * noise
 
     def start(self, h_x: torch.Tensor, latent: torch.Tensor, generator: torch.Generator | None = None) -> NIDMState:
         noise = self.config.merger_logit_noise

@@ -312,14 +312,16 @@ def _step_by_step(policy: DriverPolicy | None, state, traffic, neighbours, road,
     return has_attention
 
 
-def warm_up(sim_config: SimConfig | None = None) -> float:
+def warm_up(sim_config: SimConfig | None = None, policy: DriverPolicy | None = None,
+            scaler: Scaler | None = None) -> float:
     """
     Compile the kernels (or load them from numba's cache) by rolling out a tiny scene once.
 
     The scene is rolled out with every kind of policy path: a compiled NIDM, an untrained MLP
     through `act`, and the world's own drivers (the Bayesian filter's included); the predictor's
     history features are computed once. The kernels depend on the argument types only, so
-    untrained models do.
+    untrained models do. A given policy (with its scaler) is rolled out too, with its own settings,
+    so that the first real scene meets no path of it that ran never before (NIDM's reweighted prior).
 
     :return: the seconds it took.
     """
@@ -331,18 +333,20 @@ def warm_up(sim_config: SimConfig | None = None) -> float:
     started = time.perf_counter()
     sim_config = sim_config or SimConfig()
     n = N_FEATURES
-    scaler = Scaler(feature_mean=[0.0] * n, feature_std=[1.0] * n, fill=[0.0] * n, accel_mean=0.0, accel_std=1.0,
-                    displacement_mean=[0.0], displacement_std=[1.0])
+    unit = Scaler(feature_mean=[0.0] * n, feature_std=[1.0] * n, fill=[0.0] * n, accel_mean=0.0, accel_std=1.0,
+                  displacement_mean=[0.0], displacement_std=[1.0])
     state, drivers = spawn(sim_config, 0, [0])
     driven = ~drivers.starts_on_ramp & drivers.exists
     driven[:, 0] = False
     history = np.zeros((int(driven.sum()), 30, n))
     channels = np.zeros(history.shape[:2] + (len(TRACK_CHANNELS),))  # for the filter, which reads them
     rows = channels.reshape(-1, len(TRACK_CHANNELS))
-    kernel.standardized_features(rows, feature_scale(scaler, sim_config), np.zeros((len(rows), n)))  # the histories'
-    for name in MODELS:
-        policy = MODELS[name][0](default_config(name, sim_config), scaler).eval()
+    kernel.standardized_features(rows, feature_scale(unit, sim_config), np.zeros((len(rows), n)))  # the histories'
+    policies = [(MODELS[name][0](default_config(name, sim_config), unit).eval(), unit) for name in MODELS]
+    if policy is not None:
+        policies.append((policy, scaler or unit))
+    for model, model_scaler in policies:
         for compiled in (True, False):
-            joint_rollout(policy, scaler, state, drivers, np.zeros(state.position.shape), driven, history, 2, 3,
+            joint_rollout(model, model_scaler, state, drivers, np.zeros(state.position.shape), driven, history, 2, 3,
                           sim_config, compiled=compiled, history_channels=channels)
     return time.perf_counter() - started

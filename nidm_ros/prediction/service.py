@@ -386,7 +386,7 @@ class ScenePredictor:
 
         :return: the seconds it took.
         """
-        return warm_up(self.sim_config)
+        return warm_up(self.sim_config, self.policy, self.scaler)
 
     def merger_filter(self):
         """

@@ -334,6 +334,20 @@ def test_warm_up_leaves_the_predictor_as_it_was(shipped):
         np.testing.assert_array_equal(x.position, y.position)
 
 
+def test_the_warm_up_rolls_out_the_predictors_own_model_with_its_settings(shipped):
+    policy, info = shipped['nidm']
+    assert policy.config.history_likelihood_noise > 0.0  # the shipped NIDM reweights its prior by the history
+    p = ScenePredictor(policy, info.scaler, info.sim_config, 30, PredictorConfig(samples=2, horizon_steps=10))
+    calls = []
+    draw = policy.prior_latents
+    policy.prior_latents = lambda *args: calls.append(args[-1] is not None) or draw(*args)
+    try:
+        p.warm_up()
+    finally:
+        del policy.prior_latents
+    assert calls and all(calls)  # its reweighted prior ran, with the history's channels
+
+
 FIRST_PREDICTION = """
 import numba
 from nidm_ros.prediction.service import ScenePredictor, PredictorConfig
