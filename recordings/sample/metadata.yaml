@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 21130153759
+    nanoseconds: 18988875596
   starting_time:
-    nanoseconds_since_epoch: 1798194936672695779
-  message_count: 1201
+    nanoseconds_since_epoch: 1798209342876583027
+  message_count: 1200
   topics_with_message_count:
   - topic_metadata:
       name: /nidm/scene
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
           nsec: 0
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_61ebe59e2baa0db94fe7b5b18bd79e6e5b2f26685f5428ec7dd0e37bd014b8a3
-    message_count: 400
+    message_count: 399
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -102,10 +102,10 @@ rosbag2_bagfile_information:
   files:
   - path: sample_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1798194936672695779
+      nanoseconds_since_epoch: 1798209342876583027
     duration:
-      nanoseconds: 21130153759
-    message_count: 1201
+      nanoseconds: 18988875596
+    message_count: 1200
   custom_data:
     recorded_by: nidm_ros evaluator
     world: builtin

@@ -2,9 +2,9 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 22635487417
+    nanoseconds: 20937008710
   starting_time:
-    nanoseconds_since_epoch: 1798194980107518653
+    nanoseconds_since_epoch: 1798209379535118627
   message_count: 1201
   topics_with_message_count:
   - topic_metadata:
@@ -102,9 +102,9 @@ rosbag2_bagfile_information:
   files:
   - path: sample_sumo_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1798194980107518653
+      nanoseconds_since_epoch: 1798209379535118627
     duration:
-      nanoseconds: 22635487417
+      nanoseconds: 20937008710
     message_count: 1201
   custom_data:
     recorded_by: nidm_ros evaluator
