@@ -220,8 +220,6 @@ def main() -> None:
     args = parser.parse_args()
     from nidm_ros.threads import limit_threads
     limit_threads(1)  # one core, as the targets say (the node runs one thread too)
-    from nidm_ros.memory import keep_freed_memory
-    keep_freed_memory()  # as every node does (nidm_ros.nodes.runtime.run_node)
     info_machine = common.machine()
     common.print_machine(info_machine)
     grid = [(6, k) for k in ((1, 20) if args.quick else (1, 10, 20, 100, 1000))] + \

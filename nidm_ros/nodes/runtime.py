@@ -11,7 +11,6 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
-from nidm_ros.memory import keep_freed_memory
 from nidm_ros.nodes.params import warn_unknown_parameters
 from nidm_ros.nodes.transport import use_large_message_profile
 
@@ -36,7 +35,6 @@ def run_node(name: str, make_node: Callable[[], Node], args: list[str] | None,
     """
     if large_messages:
         use_large_message_profile()
-    keep_freed_memory()  # a prediction's temporaries of megabytes reuse the heap instead of fresh pages
     try:
         rclpy.init(args=args)
     except KeyboardInterrupt:
