@@ -321,7 +321,7 @@ def warm_up(sim_config: SimConfig | None = None, policy: DriverPolicy | None = N
     through `act`, and the world's own drivers (the Bayesian filter's included); the predictor's
     history features are computed once. The kernels depend on the argument types only, so
     untrained models do. A given policy (with its scaler) is rolled out too, with its own settings,
-    so that the first real scene meets no path of it that ran never before (NIDM's reweighted prior).
+    so that the first real scene meets no path of it that never ran before (NIDM's reweighted prior).
 
     :return: the seconds it took.
     """

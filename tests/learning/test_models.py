@@ -333,9 +333,8 @@ def test_systematic_resampling_draws_each_candidate_as_often_as_its_weight_says(
     assert sorted(torch.bincount(uneven[0], minlength=3).tolist()) == [1, 1, 2]  # ⌊K·w⌋ or ⌈K·w⌉
 
 
-def test_the_history_pulls_nidms_theta_samples_towards_the_followers_own():
-    import numpy as np
-
+def shipped_nidm_behind_the_leader():
+    """Return the shipped NIDM, and FOLLOWER's history as its standardized features and as raw channels."""
     from nidm_ros.data.features import scene_features
     from nidm_ros.learning.checkpoint import load_checkpoint
     policy, info = load_checkpoint('models/nidm.pt')
@@ -343,6 +342,13 @@ def test_the_history_pulls_nidms_theta_samples_towards_the_followers_own():
     fill, mean, std = (torch.tensor(v, dtype=torch.float32) for v in (info.scaler.fill, info.scaler.feature_mean,
                                                                       info.scaler.feature_std))
     history = (scene_features(channels, fill, info.sim_config.road.ramp_end, xp=torch) - mean) / std
+    return policy, history, channels
+
+
+def test_the_history_pulls_nidms_theta_samples_towards_the_followers_own():
+    import numpy as np
+
+    policy, history, channels = shipped_nidm_behind_the_leader()
     truth = np.array(list(FOLLOWER.values()))
     errors = {}
     for noise in (0.0, 0.1):
@@ -358,13 +364,7 @@ def test_the_history_pulls_nidms_theta_samples_towards_the_followers_own():
 
 
 def test_the_shrinkage_kernel_makes_the_resampled_draws_distinct_and_keeps_the_historys_pull():
-    from nidm_ros.data.features import scene_features
-    from nidm_ros.learning.checkpoint import load_checkpoint
-    policy, info = load_checkpoint('models/nidm.pt')
-    channels = follower_history().float()
-    fill, mean, std = (torch.tensor(v, dtype=torch.float32) for v in (info.scaler.fill, info.scaler.feature_mean,
-                                                                      info.scaler.feature_std))
-    history = (scene_features(channels, fill, info.sim_config.road.ramp_end, xp=torch) - mean) / std
+    policy, history, channels = shipped_nidm_behind_the_leader()
     truth = torch.tensor(list(FOLLOWER.values()))
     scale = torch.tensor([abs(high - low) for low, high in policy.config.parameter_bounds])
     latents, errors = {}, {}
